@@ -1,0 +1,5 @@
+import sys
+
+from rtcldl.cli import main
+
+sys.exit(main())
