@@ -1,0 +1,241 @@
+"""Physical parameters of the simulated line follower.
+
+Units and conventions (the one place they are defined)
+------------------------------------------------------
+* **Length** in centimetres (cm), **time** in seconds (s), **angles** in radians,
+  speeds in cm/s.  One simulation step lasts ``dt`` seconds.
+* **World frame:** x to the right, y up, heading ``theta`` measured
+  counter-clockwise from +x.  Raster pixel ``(row, col)`` covers world
+  ``(y, x) = (y0 + row/px_per_cm, x0 + col/px_per_cm)`` (row grows with y).
+* **Body frame:** origin at the midpoint of the wheel axle, +x forward,
+  +y to the robot's **left**.  Sensor positions are given as ``(ahead, left)``
+  pairs in this frame.
+* **Ground sensors** read the *darkness* of the ground under a small Gaussian
+  footprint: ``G = sensor_gain * (1 - brightness)``, where the track raster has
+  brightness 1 on bare ground and 0 on the line's centre.  So a sensor on the
+  line reads about ``sensor_gain`` and one on bare ground reads 0.
+* **Error:** ``E = G_L - G_R`` from the two error sensors at ``(error_ahead,
+  +/-error_half_spacing)``.  When the robot is to the **right** of the line
+  (line on its left) the left sensor is darker and ``E > 0``; when the robot
+  is to the **left** of the line, ``E < 0``.
+* **Steering:** ``V_R = V0 + alpha*E + beta*A_P`` and
+  ``V_L = V0 - alpha*E - beta*A_P``.  ``V_R > V_L`` turns the robot left
+  (counter-clockwise, heading increases), so positive ``E`` and positive
+  ``A_P`` both turn the robot towards its left, i.e. back onto a line that is
+  on its left.  Heading rate ``omega = (V_R - V_L) / wheel_base``, forward
+  speed ``v = (V_R + V_L) / 2``.
+* **Predictors:** each look-ahead row holds an even number of sensors placed
+  symmetrically about the body's centre line; ``P_i = I_j - I_j*`` is the
+  reading of a left sensor minus that of its mirror image on the right, so
+  ``P_i`` has the sign convention of ``E`` (positive: line to the left).
+
+Linearised plant (for ``rtcldl.zspace``)
+----------------------------------------
+For a robot at small lateral offset ``y`` (positive: robot left of the line)
+and heading error ``psi`` on a straight line, the error-sensor point sits at
+``y + error_ahead * psi`` and ``E ~= -k_E * (y + error_ahead*psi)`` where
+``k_E = SimConfig.error_slope()`` (per cm, measured numerically from the
+raster profile).  A steering difference ``d = V_R - V_L`` gives
+``psi' = d / wheel_base`` and ``y' = V0 * sin(psi)``; the world advances one
+step with the exact unicycle motion for the speeds chosen at that step.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class LookaheadRow:
+    """One row of look-ahead ground sensors.
+
+    Parameters
+    ----------
+    ahead : float
+        Distance of the row in front of the axle (cm).
+    n : int
+        Number of sensors in the row (even; they form ``n/2`` mirror pairs).
+    spacing : float
+        Lateral distance between neighbouring sensors (cm).  The pair ``i``
+        (``i = 0`` innermost) sits at ``left = +/-(i + 0.5) * spacing``.
+    """
+
+    ahead: float
+    n: int
+    spacing: float
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.n, int) and self.n >= 2 and self.n % 2 == 0):
+            raise ValueError(f"n must be an even int >= 2, got {self.n!r}")
+        for name in ("ahead", "spacing"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+
+
+def _default_rows() -> tuple[LookaheadRow, ...]:
+    # The reference simulator's 8 / 6 / 2 arrangement; the far row is the widest
+    # so that it still sees the line's lateral offset ahead of a curve.
+    return (
+        LookaheadRow(ahead=16.0, n=8, spacing=2.0),
+        LookaheadRow(ahead=12.0, n=6, spacing=1.6),
+        LookaheadRow(ahead=8.0, n=2, spacing=1.6),
+    )
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Every physical parameter of the line-follower world (see module docstring).
+
+    Parameters
+    ----------
+    dt : float
+        Step period (s).
+    v0 : float
+        Base wheel speed ``V0`` (cm/s).
+    alpha : float
+        Reflex gain ``alpha`` (cm/s per unit of ``E``).
+    beta : float
+        Gain of the predictive action ``beta`` (cm/s per unit of ``A_P``).
+    wheel_base : float
+        Distance between the wheels (cm).
+    wheel_speed_limit : float
+        Each wheel speed is clipped to ``+/-wheel_speed_limit`` (cm/s), as a
+        servo saturates; ``math.inf`` disables the clip.
+    error_ahead : float
+        Distance of the two error sensors in front of the axle (cm).
+    error_half_spacing : float
+        Lateral offset of each error sensor from the centre line (cm).
+    rows : tuple of LookaheadRow
+        Look-ahead sensor rows (default 8, 6 and 2 sensors: 8 mirror pairs).
+    px_per_cm : float
+        Raster resolution (pixels per cm).
+    line_width : float
+        Width of the track line (cm), before blurring.
+    blur_sigma : float
+        Standard deviation of the Gaussian blur applied to the raster (cm).
+    sensor_sigma : float
+        Standard deviation of each sensor's Gaussian footprint (cm).
+    sensor_gain : float
+        Reading of a sensor over full darkness (unit-less; see module docstring).
+    noise_std : float
+        Standard deviation of additive Gaussian sensor noise (same unit as the
+        readings); 0 disables it.  The noise is drawn from the world's seeded
+        ``numpy.random.Generator``.
+    line_threshold : float
+        A sensor "sees the line" when its reading exceeds this fraction of
+        ``sensor_gain``.
+    lost_line_patience : int
+        A trial ends with ``lost_line`` when no sensor sees the line for this
+        many consecutive steps.
+    margin : float
+        Empty border around the track in the raster (cm).
+    mass, inertia_scale, traction, lateral_friction, long_friction, substeps :
+        Dynamic engine only: body mass (kg), moment of inertia as a fraction
+        of a uniform disc of radius ``wheel_base/2``, per-wheel traction
+        stiffness (N per cm/s ... see ``rtcldl.sim.body``), lateral and
+        longitudinal friction limits (as accelerations, cm/s^2, per unit
+        mass share) and the number of pymunk sub-steps per step.
+    """
+
+    dt: float = 0.05
+    v0: float = 40.0
+    alpha: float = 200.0
+    beta: float = 100.0
+    wheel_base: float = 10.0
+    wheel_speed_limit: float = math.inf
+    error_ahead: float = 4.0
+    error_half_spacing: float = 1.0
+    rows: tuple[LookaheadRow, ...] = field(default_factory=_default_rows)
+    px_per_cm: float = 4.0
+    line_width: float = 2.0
+    blur_sigma: float = 0.75
+    sensor_sigma: float = 0.4
+    sensor_gain: float = 0.1
+    noise_std: float = 0.0
+    line_threshold: float = 0.05
+    lost_line_patience: int = 40
+    margin: float = 30.0
+    # dynamic engine
+    mass: float = 0.5
+    inertia_scale: float = 0.5
+    traction: float = 40.0
+    lateral_friction: float = 400.0
+    long_friction: float = 800.0
+    substeps: int = 8
+
+    def __post_init__(self) -> None:
+        positive = ("dt", "v0", "wheel_base", "error_ahead", "error_half_spacing",
+                    "px_per_cm", "line_width", "sensor_sigma", "sensor_gain",
+                    "mass", "inertia_scale", "traction", "lateral_friction",
+                    "long_friction", "wheel_speed_limit")
+        non_negative = ("alpha", "beta", "blur_sigma", "noise_std", "margin")
+        for name in positive + non_negative:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise TypeError(f"{name} must be a number, got {type(v).__name__}")
+            if math.isnan(v) or (v <= 0 if name in positive else v < 0):
+                raise ValueError(f"{name} must be {'> 0' if name in positive else '>= 0'}, got {v!r}")
+            if math.isinf(v) and name != "wheel_speed_limit":
+                raise ValueError(f"{name} must be finite, got {v!r}")
+        if not 0 < self.line_threshold < 1:
+            raise ValueError(f"line_threshold must be in (0, 1), got {self.line_threshold!r}")
+        for name in ("lost_line_patience", "substeps"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+        if not isinstance(self.rows, tuple) or not self.rows or not all(
+                isinstance(r, LookaheadRow) for r in self.rows):
+            raise TypeError("rows must be a non-empty tuple of LookaheadRow")
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def n_predictors(self) -> int:
+        """Number of mirror-difference predictors (8 by default)."""
+        return sum(r.n // 2 for r in self.rows)
+
+    @property
+    def n_lookahead(self) -> int:
+        """Number of look-ahead sensors (16 by default)."""
+        return sum(r.n for r in self.rows)
+
+    def sensor_positions(self) -> "Any":
+        """Body-frame sensor positions, shape ``(2 + 2*n_predictors, 2)``, (ahead, left) in cm.
+
+        Rows 0 and 1 are the left and right error sensors.  Then, for each
+        predictor ``i`` in order (rows in ``self.rows`` order, innermost pair
+        first), the left sensor at ``2 + 2*i`` and its mirror image at
+        ``3 + 2*i``.  So ``P_i = reading[2+2i] - reading[3+2i]``.
+        """
+        import numpy as np
+
+        pos = [(self.error_ahead, self.error_half_spacing),
+               (self.error_ahead, -self.error_half_spacing)]
+        for row in self.rows:
+            for i in range(row.n // 2):
+                lat = (i + 0.5) * row.spacing
+                pos.append((row.ahead, lat))
+                pos.append((row.ahead, -lat))
+        return np.ascontiguousarray(pos, dtype=np.float64)
+
+    def predictor_labels(self) -> list[str]:
+        """Human-readable label of each predictor: row and pair, e.g. ``"r0p3 (16cm, +/-7.0cm)"``."""
+        labels = []
+        for k, row in enumerate(self.rows):
+            for i in range(row.n // 2):
+                labels.append(f"r{k}p{i} ({row.ahead:g}cm, ±{(i + 0.5) * row.spacing:.1f}cm)")
+        return labels
+
+    def replace(self, **changes: Any) -> "SimConfig":
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-friendly dict of every parameter."""
+        d = dataclasses.asdict(self)
+        d["rows"] = [dataclasses.asdict(r) for r in self.rows]
+        if math.isinf(d["wheel_speed_limit"]):
+            d["wheel_speed_limit"] = None
+        return d
