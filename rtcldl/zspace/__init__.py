@@ -1,0 +1,55 @@
+"""Reflex-loop analysis in z-space with python-control.
+
+The closed loop of rtcldl (Daryanavard & Porr 2020) in z-space:
+
+    S_a = Q_R (D z^-T + A_R + A_P),   A_R = H_R E,   E = S_d - S_a
+
+so that
+
+    E = (S_d - Q_R (D z^-T + A_P)) / (1 + H_R Q_R)                 (paper eq. 1)
+
+and the reflex-loop transfer function, the sensitivity of E to the
+predictive action, is
+
+    T_R = dE/dA_P = -Q_R / (1 + H_R Q_R)                            (paper eq. 5)
+
+This package builds these as python-control discrete-time transfer functions
+with an explicit sample time, reports poles and stability, DC gain, step,
+impulse and frequency responses as small result objects, derives the
+simulated line follower's Q_R from the simulation's configuration, and designs
+a causal IIR error filter that models T_R for
+:class:`rtcldl.ClosedLoopLearner`.
+
+python-control is imported inside the functions that need it: ``import
+rtcldl`` never imports this package, and importing this package costs no
+python-control import until a model is built.
+"""
+from __future__ import annotations
+
+from rtcldl.zspace.models import (
+    FrequencyResponse,
+    ReflexLoop,
+    Stability,
+    TimeResponse,
+    as_tf,
+    delay,
+    integrator,
+    z_operator,
+)
+from rtcldl.zspace.errorfilter import ErrorFilter, design_error_filter
+from rtcldl.zspace.linefollower import LineFollowerModel, line_follower_loop
+
+__all__ = [
+    "ReflexLoop",
+    "Stability",
+    "TimeResponse",
+    "FrequencyResponse",
+    "as_tf",
+    "delay",
+    "integrator",
+    "z_operator",
+    "ErrorFilter",
+    "design_error_filter",
+    "LineFollowerModel",
+    "line_follower_loop",
+]
