@@ -167,10 +167,7 @@ def design_error_filter(model: Any, normalise: str = "dc", strip_delay: bool = T
     else:
         scale = 1.0
     b = b / scale
-    # Equal lengths for tf2sos; trailing zeros in z^-1 are harmless.
-    n = max(b.size, a.size)
-    bp, ap = np.r_[b, np.zeros(n - b.size)], np.r_[a, np.zeros(n - a.size)]
-    sos = tf2sos(bp, ap) if n > 1 else np.array([[bp[0], 0.0, 0.0, 1.0, 0.0, 0.0]])
+    sos = _to_sos(b, a, tf2sos)
     return ErrorFilter(
         b=np.ascontiguousarray(np.trim_zeros(b, "b") if np.any(b) else b),
         a=np.ascontiguousarray(np.trim_zeros(a, "b")),
@@ -180,3 +177,24 @@ def design_error_filter(model: Any, normalise: str = "dc", strip_delay: bool = T
         dt=dt,
         normalise=normalise,
     )
+
+
+def _to_sos(b: np.ndarray, a: np.ndarray, tf2sos) -> np.ndarray:
+    """SOS of ``b/a`` (powers of z^-1) that keeps a leading delay.
+
+    ``scipy.signal.tf2sos`` reads leading zeros of ``b`` as a lower-degree
+    polynomial and drops them, so the delay gets its own sections.
+    """
+    lead = int(np.argmax(np.abs(b) > 0))
+    core = b[lead:]
+    n = max(core.size, a.size)
+    bp, ap = np.r_[core, np.zeros(n - core.size)], np.r_[a, np.zeros(n - a.size)]
+    sos = tf2sos(bp, ap) if n > 1 else np.array([[bp[0] / ap[0], 0.0, 0.0, 1.0, 0.0, 0.0]])
+    delays = []
+    while lead > 0:
+        step = min(2, lead)  # z^-1 -> [0,1,0], z^-2 -> [0,0,1]
+        num = np.zeros(3)
+        num[step] = 1.0
+        delays.append(np.r_[num, 1.0, 0.0, 0.0])
+        lead -= step
+    return np.vstack([sos] + delays) if delays else sos
