@@ -1,0 +1,79 @@
+"""Per-layer kernels: forward, error propagation and weight update of one dense layer.
+
+These take the layer's own 2-D/1-D arrays and are the building blocks of the
+network-level kernels; they are public so that a user's ``@njit`` code can
+assemble other topologies from them.
+"""
+from __future__ import annotations
+
+from ._jit import kernel
+from .activations import activate, activate_derivative
+
+
+@kernel
+def dense_forward(W, b, use_bias, gain, act, x, s, y):
+    """``s = gain * (W @ x) + b``; ``y = f_act(s)``.  Writes ``s`` and ``y``."""
+    n, m = W.shape
+    for j in range(n):
+        acc = 0.0
+        for i in range(m):
+            acc += W[j, i] * x[i]
+        sj = gain * acc
+        if use_bias:
+            sj += b[j]
+        s[j] = sj
+        y[j] = activate(act, sj)
+
+
+@kernel
+def output_deltas(e, act, s, y, d):
+    """Output layer: ``d_k = e_k * f'(s_k)``; ``e`` of length 1 is broadcast."""
+    broadcast = e.shape[0] == 1
+    for k in range(d.shape[0]):
+        ek = e[0] if broadcast else e[k]
+        d[k] = ek * activate_derivative(act, s[k], y[k])
+
+
+@kernel
+def backprop_deltas(W_next, d_next, act, s, y, d):
+    """Hidden layer, back-propagation: ``d_j = f'(s_j) * sum_k W_next[k, j] d_next[k]``."""
+    n_next, n = W_next.shape
+    for j in range(n):
+        d[j] = 0.0
+    # Row-major walk over W_next keeps the inner loop contiguous.
+    for k in range(n_next):
+        dk = d_next[k]
+        for j in range(n):
+            d[j] += W_next[k, j] * dk
+    for j in range(n):
+        d[j] *= activate_derivative(act, s[j], y[j])
+
+
+@kernel
+def local_deltas(W_next, e_global, act, s, y, d):
+    """Hidden layer, "local" mode: ``d_j = f'(s_j) * e_global * sum_k W_next[k, j]``."""
+    n_next, n = W_next.shape
+    for j in range(n):
+        d[j] = 0.0
+    for k in range(n_next):
+        for j in range(n):
+            d[j] += W_next[k, j]
+    for j in range(n):
+        d[j] *= e_global * activate_derivative(act, s[j], y[j])
+
+
+@kernel
+def dense_update(W, x, d, eta):
+    """``W += eta * outer(d, x)`` in place."""
+    n, m = W.shape
+    for j in range(n):
+        c = eta * d[j]
+        for i in range(m):
+            W[j, i] += c * x[i]
+
+
+@kernel
+def bias_update(b, d, eta_b):
+    """``b += eta_b * d`` in place."""
+    for j in range(b.shape[0]):
+        b[j] += eta_b * d[j]

@@ -1,0 +1,119 @@
+"""Filter-bank kernels.
+
+Two primitive kernels on plain arrays (``sos_bank_step`` for K parallel
+biquads per channel, ``delay_bank_step`` for a tapped delay line) and a
+``bank_step``/``bank_run`` pair that works on a FilterBank's flat
+``(state, layout)`` arrays.  Outputs are channel-major:
+``out[c*K + k]`` is channel ``c`` through filter ``k``.
+"""
+from __future__ import annotations
+
+from ._jit import kernel
+from ._views import view1d, view2d
+from .layout import (
+    BANK_KIND, BANK_NCH, BANK_NF, BANK_OFF_COEF, BANK_OFF_OUT, BANK_OFF_STATE,
+    ERR_X_NONFINITE, ERR_X_SHAPE, KIND_IIR, OK,
+)
+
+
+@kernel
+def sos_bank_step(sos, zi, x, out):
+    """Advance K parallel biquads on every channel by one sample.
+
+    Parameters
+    ----------
+    sos : (K, 6) float64, rows ``[b0, b1, b2, 1, a1, a2]`` (scipy layout, a0 = 1).
+    zi : (m*K, 2) float64, transposed direct-form II state, updated in place.
+    x : (m,) float64 input sample per channel.
+    out : (m*K,) float64, written channel-major.
+    """
+    nf = sos.shape[0]
+    for c in range(x.shape[0]):
+        xc = x[c]
+        for k in range(nf):
+            r = c * nf + k
+            y = sos[k, 0] * xc + zi[r, 0]
+            zi[r, 0] = sos[k, 1] * xc - sos[k, 4] * y + zi[r, 1]
+            zi[r, 1] = sos[k, 2] * xc - sos[k, 5] * y
+            out[r] = y
+
+
+@kernel
+def delay_bank_step(taps, x, out):
+    """Shift a K-tap delay line per channel; ``out[c*K + k] = x_c[t - k]``.
+
+    ``taps`` is the ``(m*K,)`` line itself (the previous ``out``), so the state
+    and the output are one array; ``out`` may be the same array as ``taps``.
+    """
+    m = x.shape[0]
+    nf = taps.shape[0] // m
+    for c in range(m):
+        base = c * nf
+        for k in range(nf - 1, 0, -1):
+            out[base + k] = taps[base + k - 1]
+        out[base] = x[c]
+
+
+@kernel
+def _bank_views(state, layout):
+    nch = layout[BANK_NCH]
+    nf = layout[BANK_NF]
+    n = nch * nf
+    oc = layout[BANK_OFF_COEF]
+    os_ = layout[BANK_OFF_STATE]
+    oo = layout[BANK_OFF_OUT]
+    sos = view2d(state, oc, nf, 6)
+    zi = view2d(state, os_, n, 2)
+    out = view1d(state, oo, n)
+    return sos, zi, out
+
+
+@kernel
+def bank_check(layout, x) -> int:
+    """Return a status code for input ``x``: ``OK``, wrong length, or non-finite."""
+    if x.shape[0] != layout[BANK_NCH]:
+        return ERR_X_SHAPE
+    for i in range(x.shape[0]):
+        v = x[i]
+        if v - v != 0.0:  # NaN or +-inf
+            return ERR_X_NONFINITE
+    return OK
+
+
+@kernel
+def bank_step(state, layout, x) -> int:
+    """Filter one sample of every channel through a FilterBank's flat state.
+
+    Returns a status code; on anything but ``OK`` no state has changed.
+    The result is the bank's output view (see ``bank_output``).
+    """
+    st = bank_check(layout, x)
+    if st != OK:
+        return st
+    sos, zi, out = _bank_views(state, layout)
+    if layout[BANK_KIND] == KIND_IIR:
+        sos_bank_step(sos, zi, x, out)
+    else:
+        delay_bank_step(out, x, out)
+    return OK
+
+
+@kernel
+def bank_output(state, layout):
+    """The bank's current output (a view into ``state``)."""
+    oo = layout[BANK_OFF_OUT]
+    return state[oo:oo + layout[BANK_NCH] * layout[BANK_NF]]
+
+
+@kernel
+def bank_run(state, layout, X, Y) -> int:
+    """Run ``bank_step`` over the rows of ``X`` (T, m), writing rows of ``Y`` (T, m*K).
+
+    Returns the number of rows completed; it stops at the first bad row.
+    """
+    out = _bank_views(state, layout)[2]
+    for t in range(X.shape[0]):
+        if bank_step(state, layout, X[t]) != OK:
+            return t
+        Y[t, :] = out
+    return X.shape[0]

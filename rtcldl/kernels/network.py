@@ -1,0 +1,286 @@
+"""Network-level kernels on a Network's flat ``(state, layout)`` arrays.
+
+Every entry point returns an integer status (``rtcldl.kernels.layout``):
+input problems are detected before anything is written, and a weight update
+that would produce a non-finite weight is detected before it is applied.
+"""
+from __future__ import annotations
+
+from ._jit import kernel
+from ._views import view1d, view2d
+from .dense import (
+    backprop_deltas, bias_update, dense_forward, dense_update, local_deltas, output_deltas,
+)
+from .layout import (
+    ERR_DIVERGED, ERR_E_NONFINITE, ERR_E_SHAPE, ERR_NO_FORWARD, ERR_OUTPUT_NONFINITE,
+    ERR_X_NONFINITE, ERR_X_SHAPE, LAY_ACT, LAY_BIAS, LAY_M, LAY_N, LAY_OFF_B, LAY_OFF_D,
+    LAY_OFF_PAR, LAY_OFF_S, LAY_OFF_W, LAY_OFF_Y, LAYER_REC, NET_HDR, NET_NIN, NET_NLAYERS,
+    NET_NOUT, NET_OFF_ERR, NET_OFF_INPUT, NET_PROP, NS_HAS_FORWARD, NS_UPDATES, OK, PAR_ETA,
+    PAR_ETA_B, PAR_GAIN, PAR_LEN, PAR_WBOUND, PROP_BACKPROP,
+)
+
+# Updates whose worst case stays below this cannot overflow a float64 weight.
+_SAFE = 1e300
+
+
+@kernel
+def _layer(state, layout, l):
+    """Borrowed views ``(W, b, s, y, d, par)`` of layer ``l`` (kernel-internal)."""
+    r = NET_HDR + l * LAYER_REC
+    n = layout[r + LAY_N]
+    return (view2d(state, layout[r + LAY_OFF_W], n, layout[r + LAY_M]),
+            view1d(state, layout[r + LAY_OFF_B], n),
+            view1d(state, layout[r + LAY_OFF_S], n),
+            view1d(state, layout[r + LAY_OFF_Y], n),
+            view1d(state, layout[r + LAY_OFF_D], n),
+            view1d(state, layout[r + LAY_OFF_PAR], PAR_LEN))
+
+
+@kernel
+def _input(state, layout, l):
+    """Borrowed view of what layer ``l`` reads (the stored input, or ``y`` of ``l-1``)."""
+    if l == 0:
+        return view1d(state, layout[NET_OFF_INPUT], layout[NET_NIN])
+    r = NET_HDR + (l - 1) * LAYER_REC
+    return view1d(state, layout[r + LAY_OFF_Y], layout[r + LAY_N])
+
+
+@kernel
+def _output(state, layout):
+    r = NET_HDR + (layout[NET_NLAYERS] - 1) * LAYER_REC
+    return view1d(state, layout[r + LAY_OFF_Y], layout[r + LAY_N])
+
+
+@kernel
+def _error(state, layout):
+    return view1d(state, layout[NET_OFF_ERR], layout[NET_NOUT])
+
+
+@kernel
+def layer_views(state, layout, l):
+    """Views ``(W, b, s, y, d, par)`` of layer ``l`` inside ``state``.
+
+    ``par`` is ``[eta, eta_bias, gain, wbound]``.  Safe to keep after the call.
+    """
+    r = NET_HDR + l * LAYER_REC
+    n = layout[r + LAY_N]
+    m = layout[r + LAY_M]
+
+    def cut(key, length):
+        o = layout[r + key]
+        return state[o:o + length]
+
+    return (cut(LAY_OFF_W, n * m).reshape((n, m)), cut(LAY_OFF_B, n), cut(LAY_OFF_S, n),
+            cut(LAY_OFF_Y, n), cut(LAY_OFF_D, n), cut(LAY_OFF_PAR, PAR_LEN))
+
+
+@kernel
+def layer_input(state, layout, l):
+    """What layer ``l`` read in the last forward pass: the input for ``l == 0``,
+    else ``y`` of layer ``l-1`` (a view, safe to keep)."""
+    if l == 0:
+        o = layout[NET_OFF_INPUT]
+        return state[o:o + layout[NET_NIN]]
+    r = NET_HDR + (l - 1) * LAYER_REC
+    o = layout[r + LAY_OFF_Y]
+    return state[o:o + layout[r + LAY_N]]
+
+
+@kernel
+def network_output(state, layout):
+    """The output ``y = Lambda^L`` of the last forward pass (a view)."""
+    r = NET_HDR + (layout[NET_NLAYERS] - 1) * LAYER_REC
+    o = layout[r + LAY_OFF_Y]
+    return state[o:o + layout[r + LAY_N]]
+
+
+@kernel
+def network_error(state, layout):
+    """The error slot (length ``n_out``) that ``network_learn_stored`` reads (a view)."""
+    o = layout[NET_OFF_ERR]
+    return state[o:o + layout[NET_NOUT]]
+
+
+@kernel
+def _finite(v) -> bool:
+    for i in range(v.shape[0]):
+        x = v[i]
+        if x - x != 0.0:  # NaN or +-inf
+            return False
+    return True
+
+
+@kernel
+def network_forward(state, layout, u) -> int:
+    """Forward pass: copy ``u`` into the network's input slot and compute every layer.
+
+    Returns ``OK``, ``ERR_X_SHAPE``/``ERR_X_NONFINITE`` (nothing written), or
+    ``ERR_OUTPUT_NONFINITE`` (the pass ran but its output is not finite).
+    """
+    if u.shape[0] != layout[NET_NIN]:
+        return ERR_X_SHAPE
+    if not _finite(u):
+        return ERR_X_NONFINITE
+    inp = _input(state, layout, 0)
+    inp[:] = u
+    for l in range(layout[NET_NLAYERS]):
+        r = NET_HDR + l * LAYER_REC
+        W, b, s, y, d, par = _layer(state, layout, l)
+        dense_forward(W, b, layout[r + LAY_BIAS] != 0, par[PAR_GAIN], layout[r + LAY_ACT],
+                      _input(state, layout, l), s, y)
+    state[NS_HAS_FORWARD] = 1.0
+    if not _finite(_output(state, layout)):
+        return ERR_OUTPUT_NONFINITE
+    return OK
+
+
+@kernel
+def network_propagate(state, layout) -> int:
+    """Compute every layer's delta from the error slot and the last forward pass.
+
+    Writes only the deltas.  Returns ``OK``, ``ERR_NO_FORWARD`` or
+    ``ERR_E_NONFINITE``.
+    """
+    if state[NS_HAS_FORWARD] == 0.0:
+        return ERR_NO_FORWARD
+    e = _error(state, layout)
+    if not _finite(e):
+        return ERR_E_NONFINITE
+    e_global = 0.0
+    for k in range(e.shape[0]):
+        e_global += e[k]
+    e_global /= e.shape[0]
+    nl = layout[NET_NLAYERS]
+    W, b, s, y, d, par = _layer(state, layout, nl - 1)
+    output_deltas(e, layout[NET_HDR + (nl - 1) * LAYER_REC + LAY_ACT], s, y, d)
+    backprop = layout[NET_PROP] == PROP_BACKPROP
+    for l in range(nl - 2, -1, -1):
+        W_next = W
+        d_next = d
+        W, b, s, y, d, par = _layer(state, layout, l)
+        act = layout[NET_HDR + l * LAYER_REC + LAY_ACT]
+        if backprop:
+            backprop_deltas(W_next, d_next, act, s, y, d)
+        else:
+            local_deltas(W_next, e_global, act, s, y, d)
+    return OK
+
+
+@kernel
+def _absmax(v) -> float:
+    m = 0.0
+    for i in range(v.shape[0]):
+        a = abs(v[i])
+        if not a <= m:  # also catches NaN
+            m = a
+    return m
+
+
+@kernel
+def _update_is_finite(W, b, x, d, eta, eta_b) -> bool:
+    n, m = W.shape
+    for j in range(n):
+        c = eta * d[j]
+        for i in range(m):
+            w = W[j, i] + c * x[i]
+            if w - w != 0.0:
+                return False
+        v = b[j] + eta_b * d[j]
+        if v - v != 0.0:
+            return False
+    return True
+
+
+@kernel
+def _step_bound(par, x, d) -> float:
+    """Upper bound of ``max |change|`` of any weight or bias of a layer this update."""
+    return (abs(par[PAR_ETA]) + abs(par[PAR_ETA_B])) * _absmax(d) * max(_absmax(x), 1.0)
+
+
+@kernel
+def _layer_update_safe(W, b, x, d, par) -> bool:
+    """True if this layer's update keeps every weight finite.
+
+    ``par[PAR_WBOUND]`` is a running upper bound of ``max |W|``, so the usual
+    case costs O(n + m); only when that bound gets near overflow is it
+    recomputed, and only then is the update checked element by element.
+    """
+    step = _step_bound(par, x, d)
+    if not step <= _SAFE:  # NaN delta or input, or a hopeless step
+        return False
+    if par[PAR_WBOUND] + step <= _SAFE:
+        return True
+    wmax = _absmax(b)
+    for j in range(W.shape[0]):
+        wmax = max(wmax, _absmax(W[j]))
+    par[PAR_WBOUND] = wmax
+    if wmax + step <= _SAFE:
+        return True
+    return _update_is_finite(W, b, x, d, par[PAR_ETA], par[PAR_ETA_B])
+
+
+@kernel
+def network_apply(state, layout) -> int:
+    """Apply ``W^l += eta_l d^l (x) Lambda^{l-1}`` (and the bias update) to every layer.
+
+    Checks all layers first; returns ``ERR_DIVERGED + l`` for the first layer
+    whose update would make a weight non-finite, and then changes no weight.
+    """
+    nl = layout[NET_NLAYERS]
+    for l in range(nl):
+        W, b, s, y, d, par = _layer(state, layout, l)
+        if not _layer_update_safe(W, b, _input(state, layout, l), d, par):
+            return ERR_DIVERGED + l
+    for l in range(nl):
+        W, b, s, y, d, par = _layer(state, layout, l)
+        x = _input(state, layout, l)
+        dense_update(W, x, d, par[PAR_ETA])
+        if layout[NET_HDR + l * LAYER_REC + LAY_BIAS] != 0 and par[PAR_ETA_B] != 0.0:
+            bias_update(b, d, par[PAR_ETA_B])
+        par[PAR_WBOUND] += _step_bound(par, x, d)
+    state[NS_UPDATES] += 1.0
+    return OK
+
+
+@kernel
+def network_learn_stored(state, layout) -> int:
+    """Propagate the error already in the error slot, then update (see ``network_learn``)."""
+    st = network_propagate(state, layout)
+    if st != OK:
+        return st
+    return network_apply(state, layout)
+
+
+@kernel
+def network_learn(state, layout, e) -> int:
+    """One learning step from closed-loop error ``e`` against the last forward pass.
+
+    ``e`` has length 1 (broadcast to every output) or ``n_out``.  Returns
+    ``OK``, ``ERR_E_SHAPE``, ``ERR_E_NONFINITE``, ``ERR_NO_FORWARD`` (nothing
+    written) or ``ERR_DIVERGED + l`` (deltas written, weights unchanged).
+    """
+    n_out = layout[NET_NOUT]
+    if e.shape[0] != 1 and e.shape[0] != n_out:
+        return ERR_E_SHAPE
+    if not _finite(e):
+        return ERR_E_NONFINITE
+    if state[NS_HAS_FORWARD] == 0.0:
+        return ERR_NO_FORWARD
+    slot = _error(state, layout)
+    for k in range(n_out):
+        slot[k] = e[0] if e.shape[0] == 1 else e[k]
+    return network_learn_stored(state, layout)
+
+
+@kernel
+def network_run(state, layout, U, E, Y) -> int:
+    """Batch: for each row t, learn from ``E[t]`` (lag 1, skipped before the first
+    forward pass) then forward ``U[t]`` into ``Y[t]``.  Returns rows completed."""
+    for t in range(U.shape[0]):
+        if state[NS_HAS_FORWARD] != 0.0:
+            if network_learn(state, layout, E[t]) != OK:
+                return t
+        if network_forward(state, layout, U[t]) != OK:
+            return t
+        Y[t, :] = _output(state, layout)
+    return U.shape[0]

@@ -1,0 +1,333 @@
+"""ClosedLoopLearner: filter bank + network + error filter + output weights, one tick at a time.
+
+Per control tick ``t`` the learner receives the predictors ``p_t`` and the
+closed-loop error ``E_t`` (measured by the reflex sensors) and returns the
+predictive action ``A_P(t) = c . y_t``.  Timing (``lag``):
+
+* ``lag=1`` (default): ``E_t`` is the consequence of actions up to ``t-1``, so
+  the network first learns from ``E_t`` against the activations of the
+  previous forward pass, then filters ``p_t`` and runs the forward pass that
+  gives ``A_P(t)``.  The first tick only runs the forward pass.
+* ``lag=0``: filter ``p_t``, forward (giving ``A_P(t)``), then learn from
+  ``E_t`` against that same forward pass (the reference simulator's order).
+
+The error fed to the network is ``e = E`` (the paper's ``T_R = 1``) or, with
+an ``error_filter``, ``e = (T_hat_R * E)``: ``E`` filtered causally by an IIR
+model of the reflex-loop transfer function.
+"""
+from __future__ import annotations
+
+import os
+import weakref
+from typing import Any
+
+import numpy as np
+
+from . import kernels as _k
+from ._checks import F64, as_float, as_float_array, as_int
+from ._io import load_npz, require, save_npz
+from .errors import DivergenceError
+from .filterbank import FilterBank
+from .kernels import layout as L
+from .network import Network
+
+__all__ = ["ClosedLoopLearner", "error_filter_sos"]
+
+_ndarray = np.ndarray
+_tick = _k.learner_tick
+_tick_vec = _k.learner_tick_vec
+
+
+def error_filter_sos(error_filter: Any) -> np.ndarray:
+    """Normalise an error filter to a ``(n_sections, 6)`` SOS array.
+
+    Accepts a ``(b, a)`` pair of 1-D coefficient arrays (``a[0] != 0``), an
+    SOS array in scipy's layout, or an object with an ``sos`` attribute.
+    The filter must be causal and stable (every pole inside the unit circle).
+    """
+    from scipy import signal  # scipy.signal is only needed at construction
+
+    if hasattr(error_filter, "sos") and not isinstance(error_filter, np.ndarray):
+        error_filter = error_filter.sos
+    if isinstance(error_filter, tuple) and len(error_filter) == 2:
+        b = as_float_array(error_filter[0], "error_filter b", ndim=1)
+        a = as_float_array(error_filter[1], "error_filter a", ndim=1)
+        if b.size == 0 or a.size == 0 or a[0] == 0.0:
+            raise ValueError("error_filter: b and a must be non-empty with a[0] != 0")
+        b, a = b / a[0], a / a[0]
+        n = max(len(b), len(a))
+        # Pad to equal length so tf2sos keeps pure delays in the numerator.
+        b = np.concatenate([b, np.zeros(n - len(b))])
+        a = np.concatenate([a, np.zeros(n - len(a))])
+        if n == 1:
+            sos = np.array([[b[0], 0.0, 0.0, 1.0, 0.0, 0.0]])
+        else:
+            sos = signal.tf2sos(b, a)
+    else:
+        sos = as_float_array(error_filter, "error_filter", ndim=2)
+        if sos.shape[1] != 6 or sos.shape[0] < 1:
+            raise ValueError(f"error_filter SOS must have shape (n_sections, 6), got {sos.shape}")
+        if np.any(sos[:, 3] == 0.0):
+            raise ValueError("error_filter SOS: a0 (column 3) must be non-zero")
+        sos = sos / sos[:, 3:4]
+    sos = np.ascontiguousarray(sos, dtype=F64)
+    poles = np.concatenate([np.roots(r[3:]) for r in sos]) if len(sos) else np.array([])
+    if poles.size and np.max(np.abs(poles)) >= 1.0:
+        raise ValueError(f"error_filter is not stable (pole magnitude {np.max(np.abs(poles)):.6g})")
+    return sos
+
+
+def _owned(obj: Any, name: str) -> None:
+    owner = obj._owner() if obj._owner is not None else None
+    if owner is not None:
+        raise ValueError(f"{name} already belongs to another ClosedLoopLearner")
+
+
+class ClosedLoopLearner:
+    """Closed-loop deep learning from the reflex error, one control tick at a time.
+
+    Parameters
+    ----------
+    filterbank : FilterBank
+        Turns the ``m`` predictors into ``filterbank.n_outputs`` network inputs.
+    network : Network
+        ``network.n_inputs`` must equal ``filterbank.n_outputs``.
+    output_weights : array_like or None
+        ``c`` in ``A_P = c . y`` (length ``network.n_outputs``); None means all ones.
+    error_filter : (b, a), SOS array, object with ``.sos``, or None
+        Causal IIR model of ``T_R`` applied to ``E`` before propagation
+        (per error channel, with its own state); None means ``e = E``.
+    lag : {1, 0}
+        Timing of learning relative to the forward pass (see the module docstring).
+
+    Notes
+    -----
+    The learner takes over the bank's and the network's state: from now on
+    they are views into the learner's arrays, so ``network.weights`` shows
+    what the learner learnt.  A bank or network belongs to one learner at a time.
+    """
+
+    def __init__(self, filterbank: FilterBank, network: Network, output_weights: Any = None,
+                 error_filter: Any = None, lag: int = 1):
+        if not isinstance(filterbank, FilterBank):
+            raise TypeError(f"filterbank must be a FilterBank, got {type(filterbank).__name__}")
+        if not isinstance(network, Network):
+            raise TypeError(f"network must be a Network, got {type(network).__name__}")
+        if network.n_inputs != filterbank.n_outputs:
+            raise ValueError(f"network.n_inputs ({network.n_inputs}) must equal "
+                             f"filterbank.n_outputs ({filterbank.n_outputs})")
+        n_out = network.n_outputs
+        c = (np.ones(n_out) if output_weights is None else
+             as_float_array(output_weights, "output_weights", shape=(n_out,)))
+        sos = None if error_filter is None else error_filter_sos(error_filter)
+        lag = as_int(lag, "lag")
+        if lag not in (0, 1):
+            raise ValueError(f"lag must be 0 or 1, got {lag}")
+        _owned(filterbank, "filterbank")
+        _owned(network, "network")
+
+        nsec = 0 if sos is None else sos.shape[0]
+        bs, bl = filterbank.kernel_args
+        ns, nl = network.kernel_args
+        off_bank, off_net = 0, bs.size
+        off_c = off_net + ns.size
+        off_ef = off_c + n_out
+        off_efs = off_ef + 6 * nsec
+        off_flags = off_efs + 2 * nsec * n_out
+        size = off_flags + L.FLAG_LEN
+        lay = np.zeros(L.LRN_HDR + bl.size + nl.size, dtype=np.int64)
+        hdr = {L.LRN_OFF_BANK: off_bank, L.LRN_LEN_BANK: bs.size, L.LRN_LOFF_BANK: L.LRN_HDR,
+               L.LRN_LLEN_BANK: bl.size, L.LRN_OFF_NET: off_net, L.LRN_LEN_NET: ns.size,
+               L.LRN_LOFF_NET: L.LRN_HDR + bl.size, L.LRN_LLEN_NET: nl.size,
+               L.LRN_OFF_C: off_c, L.LRN_NOUT: n_out, L.LRN_NSEC: nsec,
+               L.LRN_OFF_EFCOEF: off_ef, L.LRN_OFF_EFSTATE: off_efs, L.LRN_LAG: lag,
+               L.LRN_OFF_FLAGS: off_flags}
+        for k, v in hdr.items():
+            lay[k] = v
+        lay[L.LRN_HDR:L.LRN_HDR + bl.size] = bl
+        lay[L.LRN_HDR + bl.size:] = nl
+        state = np.zeros(size)
+        state[off_bank:off_net] = bs
+        state[off_net:off_c] = ns
+        state[off_c:off_ef] = c
+        if nsec:
+            state[off_ef:off_efs] = sos.ravel()
+        state[off_flags + L.FLAG_LEARNING] = 1.0
+
+        self._state, self._layout = state, lay
+        self._c = state[off_c:off_ef]
+        self._ef_state = state[off_efs:off_flags]
+        self._flags = state[off_flags:off_flags + L.FLAG_LEN]
+        self._sos = sos
+        self._lag = lag
+        self._bank, self._net = filterbank, network
+        filterbank._bind(state[off_bank:off_net])
+        network._bind(state[off_net:off_c])
+        filterbank._owner = weakref.ref(self)
+        network._owner = weakref.ref(self)
+
+    # -- the tick ----------------------------------------------------------------
+    def step(self, predictors: Any, error: Any) -> float:
+        """One control tick: learn from ``error`` (E_t) and return ``A_P(t)``.
+
+        Parameters
+        ----------
+        predictors : (m,) array_like
+            ``p_t``, one value per filter-bank channel.
+        error : float or (n_out,) array_like
+            The closed-loop error ``E_t``; a scalar is broadcast to every output.
+
+        Raises
+        ------
+        ValueError, TypeError
+            Bad shape, dtype or a non-finite value; no state has changed.
+        DivergenceError
+            The update would make a weight non-finite; it was not applied.
+        """
+        x = predictors
+        # Fast path: the checks below cost ~0.1 us; the kernel validates values.
+        if x.__class__ is not _ndarray or x.dtype is not F64 or x.ndim != 1:
+            x = as_float_array(x, "predictors", ndim=1, finite=False)
+        if error.__class__ is float:
+            a = _tick(self._state, self._layout, x, error)
+        else:
+            e = self._error_array(error)
+            a = _tick_vec(self._state, self._layout, x, e)
+        if a - a != 0.0:
+            self._raise_tick(x, error)
+        return a
+
+    def _error_array(self, error: Any) -> np.ndarray:
+        if isinstance(error, np.ndarray) and error.ndim == 1 and error.size != 1:
+            return as_float_array(error, "error", shape=(self.network.n_outputs,), finite=False)
+        return np.array([as_float(error, "error", finite=False)])
+
+    def _raise_tick(self, x: np.ndarray, error: Any) -> None:
+        e = error if isinstance(error, np.ndarray) and error.ndim == 1 else None
+        e = self._error_array(error) if e is None else e
+        st = _k.learner_check(self._state, self._layout, x, np.ascontiguousarray(e, dtype=F64))
+        m = self.filterbank.n_channels
+        if st == L.ERR_X_SHAPE:
+            raise ValueError(f"predictors must have shape ({m},), got {x.shape}")
+        if st == L.ERR_X_NONFINITE:
+            raise ValueError("predictors contain NaN or inf")
+        if st == L.ERR_E_SHAPE:
+            raise ValueError(f"error must be a scalar or have shape ({self.network.n_outputs},), "
+                             f"got {np.shape(error)}")
+        if st == L.ERR_E_NONFINITE:
+            raise ValueError("error contains NaN or inf")
+        code = _k.learner_status(self._state, self._layout)
+        _k.learner_clear_status(self._state, self._layout)
+        tick = self.ticks
+        if code >= L.ERR_DIVERGED:
+            layer = code - L.ERR_DIVERGED
+            raise DivergenceError(f"weight update of layer {layer} at tick {tick} would make "
+                                  f"weights non-finite; weights left unchanged", layer, tick)
+        raise DivergenceError(f"network output is not finite at tick {tick}", None, tick)
+
+    def run(self, predictors: Any, errors: Any) -> np.ndarray:
+        """Run ``T`` ticks inside one kernel call; return the ``(T,)`` actions.
+
+        ``predictors`` is ``(T, m)``; ``errors`` is ``(T,)`` (scalar per tick)
+        or ``(T, n_out)``.  Equivalent to calling ``step`` T times.
+        """
+        P = as_float_array(predictors, "predictors", shape=(None, self.filterbank.n_channels))
+        E = as_float_array(errors, "errors")
+        if E.ndim == 1:
+            E = E.reshape(-1, 1)
+        if E.ndim != 2 or E.shape[0] != P.shape[0] or E.shape[1] not in (1, self.network.n_outputs):
+            raise ValueError(f"errors must have shape ({P.shape[0]},) or "
+                             f"({P.shape[0]}, {self.network.n_outputs}), got {np.shape(errors)}")
+        out = np.empty(P.shape[0])
+        done = _k.learner_run(self._state, self._layout, P, E, out)
+        if done < P.shape[0]:
+            try:
+                self._raise_tick(P[done], E[done])
+            except DivergenceError as exc:
+                exc.actions = out[:done].copy()
+                raise
+        return out
+
+    # -- state --------------------------------------------------------------------
+    @property
+    def learning(self) -> bool:
+        """False freezes the weights (the forward pass still runs)."""
+        return bool(self._flags[L.FLAG_LEARNING] != 0.0)
+
+    @learning.setter
+    def learning(self, value: bool) -> None:
+        if not isinstance(value, (bool, np.bool_)):
+            raise TypeError(f"learning must be a bool, got {type(value).__name__}")
+        self._flags[L.FLAG_LEARNING] = 1.0 if value else 0.0
+
+    @property
+    def ticks(self) -> int:
+        """Ticks completed since construction or the last ``reset``."""
+        return int(self._flags[L.FLAG_TICKS])
+
+    @property
+    def lag(self) -> int:
+        return self._lag
+
+    @property
+    def filterbank(self) -> FilterBank:
+        return self._bank
+
+    @property
+    def network(self) -> Network:
+        return self._net
+
+    @property
+    def output_weights(self) -> np.ndarray:
+        """``c`` (a copy)."""
+        return self._c.copy()
+
+    @property
+    def error_filter(self) -> np.ndarray | None:
+        """The error filter's SOS (a copy), or None."""
+        return None if self._sos is None else self._sos.copy()
+
+    @property
+    def kernel_args(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(state, layout)`` for ``rtcldl.kernels.learner_tick`` / ``learner_run``."""
+        return self._state, self._layout
+
+    def reset(self) -> None:
+        """Clear filter-bank and error-filter state and the last forward pass; keep weights."""
+        self._bank.reset()
+        self._net.reset()
+        self._ef_state[:] = 0.0
+        self._flags[L.FLAG_TICKS] = 0.0
+        self._flags[L.FLAG_STATUS] = 0.0
+        self._flags[L.FLAG_ESCRATCH] = 0.0
+
+    # -- persistence --------------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the whole learner (configuration and state) to a versioned ``.npz``, atomically."""
+        config = {"filterbank": self._bank._to_config(), "network": self._net._config,
+                  "output_weights": self._c.tolist(), "lag": self._lag,
+                  "error_filter": None if self._sos is None else self._sos.tolist()}
+        arrays = {"learner_state": self._state.copy()}
+        arrays.update(self._net._to_arrays("net_"))
+        save_npz(path, "ClosedLoopLearner", config, arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "ClosedLoopLearner":
+        """Read a file written by ``save``; the learner continues bit for bit."""
+        config, arrays = load_npz(path, "ClosedLoopLearner")
+        try:
+            bank = FilterBank._from_config(config["filterbank"])
+            net = Network._from_config(config["network"], path)
+            ef = config["error_filter"]
+            learner = cls(bank, net, config["output_weights"],
+                          None if ef is None else np.array(ef), config["lag"])
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"{path}: invalid learner configuration: {exc}") from None
+        state = require(arrays, "learner_state", learner._state.shape, path)
+        net._load_arrays(arrays, "net_", path)  # W_init (state is overwritten next)
+        learner._state[:] = state
+        return learner
+
+    def __repr__(self) -> str:
+        return (f"ClosedLoopLearner({self._bank!r}, {self._net!r}, lag={self._lag}, "
+                f"error_filter={'yes' if self._sos is not None else 'no'})")
