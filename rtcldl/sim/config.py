@@ -153,7 +153,8 @@ class SimConfig:
     line_width: float = 2.0
     blur_sigma: float = 0.75
     sensor_sigma: float = 0.4
-    sensor_gain: float = 0.1
+    error_gain: float = 0.1
+    lookahead_gain: float = 1.0
     noise_std: float = 0.0
     line_threshold: float = 0.05
     lost_line_patience: int = 40
@@ -168,7 +169,7 @@ class SimConfig:
 
     def __post_init__(self) -> None:
         positive = ("dt", "v0", "wheel_base", "error_ahead", "error_half_spacing",
-                    "px_per_cm", "line_width", "sensor_sigma", "sensor_gain",
+                    "px_per_cm", "line_width", "sensor_sigma", "error_gain", "lookahead_gain",
                     "mass", "inertia_scale", "traction", "lateral_friction",
                     "long_friction", "wheel_speed_limit")
         non_negative = ("alpha", "beta", "blur_sigma", "noise_std", "margin")
@@ -202,7 +203,9 @@ class SimConfig:
         return sum(r.n for r in self.rows)
 
     def sensor_positions(self) -> "Any":
-        """Body-frame sensor positions, shape ``(2 + 2*n_predictors, 2)``, (ahead, left) in cm.
+        """Body-frame sensor positions and gains, shape ``(2 + 2*n_predictors, 3)``.
+
+        Columns: ahead (cm), left (cm), gain.
 
         Rows 0 and 1 are the left and right error sensors.  Then, for each
         predictor ``i`` in order (rows in ``self.rows`` order, innermost pair
@@ -211,13 +214,14 @@ class SimConfig:
         """
         import numpy as np
 
-        pos = [(self.error_ahead, self.error_half_spacing),
-               (self.error_ahead, -self.error_half_spacing)]
+        g, h = self.error_gain, self.lookahead_gain
+        pos = [(self.error_ahead, self.error_half_spacing, g),
+               (self.error_ahead, -self.error_half_spacing, g)]
         for row in self.rows:
             for i in range(row.n // 2):
                 lat = (i + 0.5) * row.spacing
-                pos.append((row.ahead, lat))
-                pos.append((row.ahead, -lat))
+                pos.append((row.ahead, lat, h))
+                pos.append((row.ahead, -lat, h))
         return np.ascontiguousarray(pos, dtype=np.float64)
 
     def predictor_labels(self) -> list[str]:
@@ -238,4 +242,53 @@ class SimConfig:
         d["rows"] = [dataclasses.asdict(r) for r in self.rows]
         if math.isinf(d["wheel_speed_limit"]):
             d["wheel_speed_limit"] = None
+        return d
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """The simulated robot's learner: the paper's 8 x 5 filters -> [12, 6, 1] network.
+
+    Not physics (``rtcldl.zspace`` does not need it), but kept beside
+    :class:`SimConfig` so that a trial is fully described by the two.
+
+    Parameters
+    ----------
+    n_filters, min_period, max_period, q :
+        Filter bank: ``n_filters`` lowpass filters per predictor, periods
+        ``min_period..max_period`` steps, damping ``q`` (paper: 5, 3, 10, 0.51).
+    layer_sizes : tuple of int
+        Neurons per layer (paper: 12, 6, 1).
+    activation : str
+        Activation of every layer.
+    init, init_scale :
+        Weight initialisation (see :class:`rtcldl.Network`).  The default,
+        symmetric uniform with scales ``(1.0, 1.0, 0.01)``, gives hidden layers
+        whose units respond strongly (so the error's gradient reaching each
+        layer is not starved) and an output layer small enough that the
+        untrained network barely steers: the robot starts as a reflex-only
+        robot, whatever the seed, and the direction of the predictive steering
+        is learnt, not built in.  (An all-positive init, like the reference
+        library's, happens to steer the right way from the start, which would
+        credit the init with part of the learning.)
+    lag : int
+        Learner timing (see :class:`rtcldl.ClosedLoopLearner`).
+    """
+
+    n_filters: int = 5
+    min_period: float = 3.0
+    max_period: float = 10.0
+    q: float = 0.51
+    layer_sizes: tuple[int, ...] = (12, 6, 1)
+    activation: str = "tanh"
+    init: str = "uniform_symmetric"
+    init_scale: tuple[float, ...] | float | None = (1.0, 1.0, 0.01)
+    lag: int = 1
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-friendly dict of every parameter."""
+        d = dataclasses.asdict(self)
+        d["layer_sizes"] = list(self.layer_sizes)
+        if isinstance(self.init_scale, tuple):
+            d["init_scale"] = list(self.init_scale)
         return d

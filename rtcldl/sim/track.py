@@ -1,0 +1,309 @@
+"""Tracks: a dark centreline on light ground, and its raster.
+
+A :class:`Track` is a polyline centreline in world units (cm, see
+:mod:`rtcldl.sim.config`), closed (a loop) or open (the straight test track).
+:meth:`Track.rasterise` draws it with OpenCV into a brightness image
+(1 = bare ground, 0 = line) at ``SimConfig.px_per_cm`` and blurs it.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from rtcldl.sim.config import SimConfig
+
+__all__ = ["Track", "TrackError", "Raster", "BUILTIN_TRACKS", "DEFAULT_TRACK"]
+
+
+class TrackError(ValueError):
+    """A track (usually a user's CSV file) cannot be used."""
+
+
+#: Shortest usable loop (cm): the robot's sensor array spans about 20 cm.
+MIN_PERIMETER = 100.0
+_RESAMPLE_STEP = 0.5  # cm between centreline points after resampling
+
+
+def _fourier_loop(r0: float, terms: tuple[tuple[int, float, float], ...], n: int = 4000) -> np.ndarray:
+    """Polar loop ``r(phi) = r0 * (1 + sum a_k cos(k phi + p_k))``."""
+    phi = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    r = np.ones_like(phi)
+    for k, a, p in terms:
+        r += a * np.cos(k * phi + p)
+    r *= r0
+    return np.column_stack((r * np.cos(phi), r * np.sin(phi)))
+
+
+def _builtin_points(name: str) -> np.ndarray:
+    if name == "wavy":
+        # A round loop whose rim undulates: like the paper's wavy loop.  Radius of
+        # curvature spans roughly 30 cm (inside of a wave) to straight-ish.
+        return _fourier_loop(100.0, ((6, 0.08, 0.0), (2, 0.05, 0.5)))
+    if name == "oval":
+        # Gentle: an ellipse-like loop (two long, slightly curved sides).
+        phi = np.linspace(0.0, 2.0 * np.pi, 4000, endpoint=False)
+        return np.column_stack((130.0 * np.cos(phi), 70.0 * np.sin(phi)))
+    if name == "twisty":
+        # A lopsided loop with a mixture of harmonics: tight bends and long sweeps.
+        return _fourier_loop(95.0, ((3, 0.12, 0.3), (5, 0.05, 1.1), (2, 0.10, -0.4)))
+    raise KeyError(name)
+
+
+#: Names of the built-in tracks; the first is the default.
+BUILTIN_TRACKS: tuple[str, ...] = ("wavy", "oval", "twisty")
+DEFAULT_TRACK = "wavy"
+
+
+@dataclass(frozen=True)
+class Raster:
+    """A rasterised track.
+
+    Attributes
+    ----------
+    image : ndarray, float32, (rows, cols)
+        Brightness as drawn and blurred (1 = ground, 0 = line centre).
+    sensed : ndarray, float64, (rows, cols)
+        ``image`` convolved with the sensors' Gaussian footprint: one bilinear
+        look-up in ``sensed`` equals a footprint-weighted average of ``image``.
+    x0, y0 : float
+        World coordinates (cm) of the corner of pixel (0, 0).
+    px_per_cm : float
+        Resolution.
+    """
+
+    image: np.ndarray
+    sensed: np.ndarray
+    x0: float
+    y0: float
+    px_per_cm: float
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        """``(xmin, xmax, ymin, ymax)`` in cm, for ``matplotlib.imshow(origin='lower')``."""
+        rows, cols = self.image.shape
+        return (self.x0, self.x0 + cols / self.px_per_cm, self.y0, self.y0 + rows / self.px_per_cm)
+
+
+def _resample(points: np.ndarray, closed: bool, step: float) -> np.ndarray:
+    pts = np.vstack((points, points[:1])) if closed else points
+    seg = np.hypot(*np.diff(pts, axis=0).T)
+    s = np.concatenate(([0.0], np.cumsum(seg)))
+    total = s[-1]
+    n = max(int(round(total / step)), 8)
+    s_new = np.linspace(0.0, total, n, endpoint=not closed)
+    return np.column_stack((np.interp(s_new, s, pts[:, 0]), np.interp(s_new, s, pts[:, 1])))
+
+
+def _segments_cross(pts: np.ndarray, closed: bool) -> bool:
+    """True if two non-adjacent segments of the polyline intersect."""
+    a = pts
+    b = np.roll(pts, -1, axis=0) if closed else pts[1:]
+    a = a[: len(b)]
+    n = len(a)
+    d = b - a
+    for i in range(n - 2):
+        j0 = i + 2
+        j1 = n - 1 if (closed and i == 0) else n  # the last segment touches the first
+        if j0 >= j1:
+            continue
+        p, r = a[i], d[i]
+        q, s = a[j0:j1], d[j0:j1]
+        denom = r[0] * s[:, 1] - r[1] * s[:, 0]
+        qp = q - p
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (qp[:, 0] * s[:, 1] - qp[:, 1] * s[:, 0]) / denom
+            u = (qp[:, 0] * r[1] - qp[:, 1] * r[0]) / denom
+        hit = (denom != 0) & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
+        if hit.any():
+            return True
+    return False
+
+
+class Track:
+    """A line to follow.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 2)
+        Centreline vertices ``x, y`` (cm).  A closed track is implicitly closed
+        (do not repeat the first point).
+    closed : bool
+        Whether the line is a loop.
+    name : str
+        Label used in reports.
+
+    Raises
+    ------
+    TrackError
+        If the points are not finite, too few, the loop is shorter than
+        ``MIN_PERIMETER`` or it crosses itself.
+    """
+
+    def __init__(self, points: "np.typing.ArrayLike", closed: bool = True, name: str = "track") -> None:
+        try:
+            pts = np.array(points, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise TrackError(f"points must be numeric (n, 2) data: {exc}") from None
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise TrackError(f"points must have shape (n, 2), got {pts.shape}")
+        if not np.all(np.isfinite(pts)):
+            raise TrackError("points contain NaN or infinite values")
+        # drop consecutive duplicates (and a repeated closing point)
+        keep = np.ones(len(pts), dtype=bool)
+        keep[1:] = np.any(np.diff(pts, axis=0) != 0, axis=1)
+        pts = pts[keep]
+        if closed and len(pts) > 1 and np.all(pts[0] == pts[-1]):
+            pts = pts[:-1]
+        if len(pts) < (3 if closed else 2):
+            raise TrackError(f"a {'closed' if closed else 'open'} track needs at least "
+                             f"{3 if closed else 2} distinct points, got {len(pts)}")
+        seg = np.hypot(*np.diff(np.vstack((pts, pts[:1])) if closed else pts, axis=0).T)
+        length = float(seg.sum())
+        if length < MIN_PERIMETER:
+            raise TrackError(f"track is {length:.1f} cm long; at least {MIN_PERIMETER:g} cm is needed")
+        self.closed = bool(closed)
+        self.name = str(name)
+        self.points = _resample(pts, self.closed, _RESAMPLE_STEP)
+        self.length = length
+        check = _resample(pts, self.closed, max(length / 1500.0, 0.5))
+        if _segments_cross(check, self.closed):
+            raise TrackError("the centreline crosses itself")
+
+    # ----------------------------------------------------------- constructors
+    @classmethod
+    def builtin(cls, name: str = DEFAULT_TRACK) -> "Track":
+        """One of :data:`BUILTIN_TRACKS` (``"wavy"``, ``"oval"``, ``"twisty"``)."""
+        if not isinstance(name, str):
+            raise TypeError(f"name must be a str, got {type(name).__name__}")
+        try:
+            pts = _builtin_points(name)
+        except KeyError:
+            raise ValueError(f"name must be one of {BUILTIN_TRACKS}, got {name!r}") from None
+        return cls(pts, closed=True, name=name)
+
+    @classmethod
+    def straight(cls, length: float = 600.0, name: str = "straight") -> "Track":
+        """An open straight line along +x from ``(0, 0)`` to ``(length, 0)``."""
+        if not isinstance(length, (int, float)) or not math.isfinite(length) or length < MIN_PERIMETER:
+            raise ValueError(f"length must be a finite number >= {MIN_PERIMETER:g}, got {length!r}")
+        return cls([(0.0, 0.0), (float(length), 0.0)], closed=False, name=name)
+
+    @classmethod
+    def from_csv(cls, path: "str | os.PathLike[str]") -> "Track":
+        """Load a closed centreline from a CSV file of ``x,y`` rows (cm).
+
+        A first row that is not numeric (a header such as ``x,y``) is skipped;
+        blank lines and lines starting with ``#`` are ignored.
+        """
+        path = os.fspath(path)
+        try:
+            with open(path, encoding="utf-8") as fh:
+                lines = fh.read().splitlines()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise TrackError(f"cannot read track file {path!r}: {exc}") from None
+        rows = []
+        for lineno, line in enumerate(lines, 1):
+            text = line.strip()
+            if not text or text.startswith("#"):
+                continue
+            fields = [f.strip() for f in text.split(",")]
+            try:
+                if len(fields) != 2:
+                    raise ValueError
+                rows.append((float(fields[0]), float(fields[1])))
+            except ValueError:
+                if not rows and lineno == next(i for i, l in enumerate(lines, 1)
+                                               if l.strip() and not l.strip().startswith("#")):
+                    continue  # header
+                raise TrackError(f"{path}:{lineno}: expected 'x,y' (two numbers), got {text!r}") from None
+        if not rows:
+            raise TrackError(f"{path}: no 'x,y' rows found")
+        try:
+            return cls(rows, closed=True, name=os.path.splitext(os.path.basename(path))[0])
+        except TrackError as exc:
+            raise TrackError(f"{path}: {exc}") from None
+
+    @classmethod
+    def resolve(cls, spec: "str | os.PathLike[str] | Track") -> "Track":
+        """A built-in name, a CSV path, or a Track (returned as is)."""
+        if isinstance(spec, Track):
+            return spec
+        if isinstance(spec, str) and spec in BUILTIN_TRACKS:
+            return cls.builtin(spec)
+        if isinstance(spec, (str, os.PathLike)):
+            if not os.path.exists(spec):
+                raise TrackError(f"{os.fspath(spec)!r} is neither a built-in track "
+                                 f"{BUILTIN_TRACKS} nor an existing CSV file")
+            return cls.from_csv(spec)
+        raise TypeError(f"track must be a name, a path or a Track, got {type(spec).__name__}")
+
+    # ---------------------------------------------------------------- geometry
+    def start_pose(self) -> tuple[float, float, float]:
+        """Pose ``(x, y, heading)`` at the first point, facing along the line."""
+        p0, p1 = self.points[0], self.points[1]
+        return float(p0[0]), float(p0[1]), math.atan2(p1[1] - p0[1], p1[0] - p0[0])
+
+    def curvature(self) -> np.ndarray:
+        """Signed curvature (1/cm) at each resampled point (closed tracks wrap)."""
+        p = self.points
+        if self.closed:
+            prev, nxt = np.roll(p, 1, axis=0), np.roll(p, -1, axis=0)
+        else:
+            prev = np.vstack((p[:1], p[:-1]))
+            nxt = np.vstack((p[1:], p[-1:]))
+        d1 = (nxt - prev) / 2.0
+        d2 = nxt - 2.0 * p + prev
+        num = d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0]
+        den = np.hypot(d1[:, 0], d1[:, 1]) ** 3
+        with np.errstate(divide="ignore", invalid="ignore"):
+            k = np.where(den > 0, num / den, 0.0)
+        return k
+
+    def distance(self, xy: "np.typing.ArrayLike") -> np.ndarray:
+        """Distance (cm) from each point ``xy`` (shape (..., 2)) to the nearest centreline vertex."""
+        q = np.asarray(xy, dtype=np.float64)
+        flat = q.reshape(-1, 2)
+        out = np.empty(len(flat))
+        for i0 in range(0, len(flat), 256):  # chunks bound the memory
+            blk = flat[i0:i0 + 256]
+            d2 = ((blk[:, None, :] - self.points[None, :, :]) ** 2).sum(-1)
+            out[i0:i0 + 256] = np.sqrt(d2.min(axis=1))
+        return out.reshape(q.shape[:-1])
+
+    def rasterise(self, config: "SimConfig") -> Raster:
+        """Draw the line with OpenCV and blur it (see :class:`Raster`)."""
+        import cv2
+
+        ppu = float(config.px_per_cm)
+        lo = self.points.min(axis=0) - config.margin
+        hi = self.points.max(axis=0) + config.margin
+        cols = int(math.ceil((hi[0] - lo[0]) * ppu))
+        rows = int(math.ceil((hi[1] - lo[1]) * ppu))
+        if rows * cols > 40_000_000:
+            raise TrackError(f"track raster would be {rows}x{cols} px; scale the track down "
+                             "or lower px_per_cm")
+        img = np.full((rows, cols), 255, dtype=np.uint8)
+        shift = 4  # sub-pixel vertices: coordinates in 1/16 px
+        # pixel (r, c) covers [c, c+1) px; OpenCV puts integer coordinates at pixel centres
+        pix = ((self.points - lo) * ppu - 0.5) * (1 << shift)
+        poly = np.round(pix).astype(np.int32).reshape(-1, 1, 2)
+        thickness = max(1, int(round(config.line_width * ppu)))
+        cv2.polylines(img, [poly], isClosed=self.closed, color=0, thickness=thickness,
+                      lineType=cv2.LINE_AA, shift=shift)
+        image = img.astype(np.float32) / 255.0
+        if config.blur_sigma > 0:
+            image = cv2.GaussianBlur(image, (0, 0), sigmaX=config.blur_sigma * ppu,
+                                     borderType=cv2.BORDER_REPLICATE)
+        sensed = cv2.GaussianBlur(image.astype(np.float64), (0, 0), sigmaX=config.sensor_sigma * ppu,
+                                  borderType=cv2.BORDER_REPLICATE)
+        return Raster(image=image, sensed=np.ascontiguousarray(sensed), x0=float(lo[0]),
+                      y0=float(lo[1]), px_per_cm=ppu)
+
+    def __repr__(self) -> str:
+        return (f"Track(name={self.name!r}, closed={self.closed}, length={self.length:.1f} cm, "
+                f"n_points={len(self.points)})")

@@ -1,0 +1,240 @@
+"""One trial: a robot, a reflex, optionally a learner, for a number of steps.
+
+Per step ``t`` (the order a real controller runs in):
+
+1. the sensors have been read at the current pose: ``E_t`` and ``P_t``;
+2. the learner (if any) learns from ``E_t`` and returns ``A_P(t)``
+   (:class:`rtcldl.ClosedLoopLearner`, ``lag=1``);
+3. the wheels get ``V_R = V0 + alpha E_t + beta A_P(t)``,
+   ``V_L = V0 - alpha E_t - beta A_P(t)`` and the world advances by ``dt``.
+
+A trial ends after ``steps`` steps, or earlier when the robot has lost the
+line (no sensor saw it for ``lost_line_patience`` steps) or the learner
+diverged; such trials are flagged, never dropped.
+"""
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from rtcldl.sim.config import LearnerConfig, SimConfig
+from rtcldl.sim.metrics import mean_abs, rms, success_step
+from rtcldl.sim.world import TrackLike, World
+
+__all__ = ["TrialResult", "make_learner", "run_trial", "trial", "MODES"]
+
+MODES = ("reflex", "learn")
+
+
+def make_learner(n_predictors: int, learning_rate: float, seed: int,
+                 learner_config: LearnerConfig | None = None) -> Any:
+    """A fresh :class:`rtcldl.ClosedLoopLearner` (filter bank + network) for the robot."""
+    import rtcldl
+
+    lc = learner_config or LearnerConfig()
+    if isinstance(learning_rate, bool) or not isinstance(learning_rate, (int, float)) \
+            or not math.isfinite(learning_rate) or learning_rate < 0:
+        raise ValueError(f"learning_rate must be a finite number >= 0, got {learning_rate!r}")
+    bank = rtcldl.FilterBank(n_channels=n_predictors, n_filters=lc.n_filters,
+                             min_period=lc.min_period, max_period=lc.max_period, q=lc.q)
+    scale = list(lc.init_scale) if isinstance(lc.init_scale, tuple) else lc.init_scale
+    net = rtcldl.Network(n_inputs=bank.n_outputs, layer_sizes=list(lc.layer_sizes),
+                         activation=lc.activation, learning_rate=float(learning_rate),
+                         seed=int(seed), init=lc.init, init_scale=scale, bias=False)
+    return rtcldl.ClosedLoopLearner(bank, net, output_weights=None, error_filter=None, lag=lc.lag)
+
+
+@dataclass
+class TrialResult:
+    """What a trial recorded.
+
+    Attributes
+    ----------
+    error, action, v_left, v_right : ndarray (steps_run,)
+        ``E_t``, ``A_P(t)`` (0 without a learner) and the wheel speeds (cm/s).
+    pose : ndarray (steps_run, 3)
+        ``(x, y, heading)`` at which ``E_t`` was read.
+    wd_steps : ndarray (k,) of int
+        Steps at which the weight distance was recorded (after that step's update).
+    weight_distance : ndarray (k, n_layers)
+        ``||W - W_0|| / ||W_0||`` per layer.
+    first_layer : ndarray (n_0, n_inputs) or None
+        The first layer's weights at the end.
+    lost_line, diverged : bool
+        Why a trial ended early (if it did).
+    """
+
+    mode: str
+    track: str
+    engine: str
+    seed: int
+    learning_rate: float
+    steps: int
+    error: np.ndarray
+    action: np.ndarray
+    pose: np.ndarray
+    v_left: np.ndarray
+    v_right: np.ndarray
+    wd_steps: np.ndarray
+    weight_distance: np.ndarray
+    first_layer: np.ndarray | None = None
+    lost_line: bool = False
+    diverged: bool = False
+    wall_time_s: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def steps_run(self) -> int:
+        """Steps actually simulated."""
+        return int(self.error.shape[0])
+
+    @property
+    def rms_error(self) -> float:
+        """RMS of ``E`` over the trial."""
+        return rms(self.error)
+
+    @property
+    def mean_abs_error(self) -> float:
+        """Mean ``|E|`` over the trial."""
+        return mean_abs(self.error)
+
+    def success_step(self, reflex_mean_abs: float) -> int | None:
+        """See :func:`rtcldl.sim.metrics.success_step`."""
+        return success_step(self.error, reflex_mean_abs)
+
+    def write_csv(self, path: "str | os.PathLike[str]", dt: float) -> None:
+        """Per-step traces: step, time, pose, E, A_P, wheel speeds and the weight distance
+        per layer (the latest recorded value at or before each step; empty before the first)."""
+        n = self.steps_run
+        n_layers = self.weight_distance.shape[1] if self.weight_distance.ndim == 2 else 0
+        wd = np.full((n, n_layers), np.nan)
+        if len(self.wd_steps):
+            idx = np.searchsorted(self.wd_steps, np.arange(n), side="right") - 1
+            ok = idx >= 0
+            wd[ok] = self.weight_distance[idx[ok]]
+        with open(path, "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(["step", "t_s", "x_cm", "y_cm", "heading_rad", "E", "A_P", "v_left", "v_right"]
+                       + [f"wd_{l}" for l in range(n_layers)])
+            for t in range(n):
+                w.writerow([t, f"{t * dt:.4f}", f"{self.pose[t, 0]:.6g}", f"{self.pose[t, 1]:.6g}",
+                            f"{self.pose[t, 2]:.6g}", f"{self.error[t]:.6g}", f"{self.action[t]:.6g}",
+                            f"{self.v_left[t]:.6g}", f"{self.v_right[t]:.6g}"]
+                           + ["" if math.isnan(v) else f"{v:.6g}" for v in wd[t]])
+
+
+def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_every: int = 10,
+              mode: str | None = None) -> TrialResult:
+    """Run the closed loop from the world's current pose.
+
+    Parameters
+    ----------
+    world : World
+        Placed where the trial starts (e.g. fresh, or after ``world.reset()``).
+    learner : ClosedLoopLearner or None
+        None for a reflex-only trial.  Its ``learning`` flag is respected
+        (set it to False to run a trained network frozen).
+    steps : int
+        Number of steps.
+    record_every : int
+        Record the weight distance every this many steps (it costs more than a tick).
+    mode : str, optional
+        Label for the result (default: "reflex" without a learner, else "learn").
+    """
+    if not isinstance(world, World):
+        raise TypeError(f"world must be a World, got {type(world).__name__}")
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise ValueError(f"steps must be an int >= 1, got {steps!r}")
+    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) \
+            or record_every < 1:
+        raise ValueError(f"record_every must be an int >= 1, got {record_every!r}")
+    from rtcldl import DivergenceError
+
+    cfg = world.config
+    v0, alpha, beta = cfg.v0, cfg.alpha, cfg.beta
+    err = np.zeros(steps)
+    act = np.zeros(steps)
+    pose = np.zeros((steps, 3))
+    vl_tr = np.zeros(steps)
+    vr_tr = np.zeros(steps)
+    net = learner.network if learner is not None else None
+    n_layers = net.n_layers if net is not None else 0
+    n_rec = (steps + record_every - 1) // record_every
+    wd = np.zeros((n_rec, n_layers))
+    wd_steps = np.zeros(n_rec, dtype=np.int64)
+    step_world = world.step
+    learn_step = learner.step if learner is not None else None
+    e, p = world.error, world.predictors
+    x, y, th = world.pose
+    lost = diverged = False
+    k = 0
+    t = 0
+    t0 = time.perf_counter()
+    for t in range(steps):
+        err[t] = e
+        pose[t, 0] = x
+        pose[t, 1] = y
+        pose[t, 2] = th
+        if learn_step is not None:
+            try:
+                a = learn_step(p, e)
+            except DivergenceError:
+                diverged = True
+                break
+            act[t] = a
+            u = alpha * e + beta * a
+            if t % record_every == record_every - 1:
+                wd[k] = net.weight_distance()
+                wd_steps[k] = t
+                k += 1
+        else:
+            u = alpha * e
+        vl = v0 - u
+        vr = v0 + u
+        vl_tr[t] = vl
+        vr_tr[t] = vr
+        e, p = step_world(vl, vr)
+        x, y, th = world.last_pose
+        if world.lost_line:
+            lost = True
+            break
+    else:
+        t = steps - 1
+    n = t + 1 if not diverged else t
+    wall = time.perf_counter() - t0
+    first = None
+    if net is not None:
+        first = net.weights[0]
+    return TrialResult(
+        mode=mode or ("reflex" if learner is None else "learn"), track=world.track.name,
+        engine=world.engine, seed=world.seed,
+        learning_rate=float(net.learning_rate[0]) if net is not None else 0.0, steps=int(steps),
+        error=err[:n], action=act[:n], pose=pose[:n], v_left=vl_tr[:n], v_right=vr_tr[:n],
+        wd_steps=wd_steps[:k], weight_distance=wd[:k], first_layer=first, lost_line=lost,
+        diverged=diverged, wall_time_s=wall)
+
+
+def trial(track: TrackLike = "wavy", mode: str = "learn", learning_rate: float = 1e-2,
+          steps: int = 5000, seed: int = 0, engine: str = "kinematic",
+          config: SimConfig | None = None, learner_config: LearnerConfig | None = None,
+          record_every: int = 10) -> TrialResult:
+    """Build a world (and a learner for ``mode="learn"``) and run one trial.
+
+    The seed sets both the world's noise generator and the network's initial weights.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    world = World(config, track=track, engine=engine, seed=seed)
+    learner = None
+    if mode == "learn":
+        learner = make_learner(world.config.n_predictors, learning_rate, seed, learner_config)
+    res = run_trial(world, learner, steps, record_every=record_every, mode=mode)
+    if mode == "reflex":
+        res.learning_rate = 0.0
+    return res
