@@ -11,9 +11,15 @@ Units and conventions (the one place they are defined)
   +y to the robot's **left**.  Sensor positions are given as ``(ahead, left)``
   pairs in this frame.
 * **Ground sensors** read the *darkness* of the ground under a small Gaussian
-  footprint: ``G = sensor_gain * (1 - brightness)``, where the track raster has
-  brightness 1 on bare ground and 0 on the line's centre.  So a sensor on the
-  line reads about ``sensor_gain`` and one on bare ground reads 0.
+  footprint: ``G = gain * (1 - brightness)``, where the track raster has
+  brightness 1 on bare ground and 0 on the line.  The two error sensors have
+  ``gain = error_gain`` (0.1: a sensor over the line reads 0.1, so ``E`` lies
+  in [-0.1, 0.1]); the look-ahead sensors have ``gain = lookahead_gain`` (1.0:
+  the predictors ``P_i`` lie in [-1, 1], a good input range for the network).
+  Like two kinds of sensor on a real robot (light sensors under it, a camera
+  ahead), the two sets have their own scale; the error scale is what makes
+  the paper's ``alpha = 200`` a stable reflex gain (``E = 0.05`` gives a wheel
+  speed difference of 20 cm/s, a turn of radius 20 cm at ``V0 = 40``).
 * **Error:** ``E = G_L - G_R`` from the two error sensors at ``(error_ahead,
   +/-error_half_spacing)``.  When the robot is to the **right** of the line
   (line on its left) the left sensor is darker and ``E > 0``; when the robot
@@ -31,13 +37,19 @@ Units and conventions (the one place they are defined)
 
 Linearised plant (for ``rtcldl.zspace``)
 ----------------------------------------
-For a robot at small lateral offset ``y`` (positive: robot left of the line)
-and heading error ``psi`` on a straight line, the error-sensor point sits at
+On ``Track.straight()`` (the line is the x axis, followed along +x) place the
+robot with ``World(config, track=Track.straight()).place(x, y, heading)`` and
+drive it open-loop with ``World.step(v_left, v_right)``, which returns
+``(E, P)`` after the move.  For a robot at small lateral offset ``y``
+(positive: robot left of the line) and heading error ``psi`` (positive:
+turned left, counter-clockwise, from the line's direction), the error-sensor point sits at
 ``y + error_ahead * psi`` and ``E ~= -k_E * (y + error_ahead*psi)`` where
 ``k_E = SimConfig.error_slope()`` (per cm, measured numerically from the
 raster profile).  A steering difference ``d = V_R - V_L`` gives
 ``psi' = d / wheel_base`` and ``y' = V0 * sin(psi)``; the world advances one
 step with the exact unicycle motion for the speeds chosen at that step.
+On a curve of curvature ``kappa`` (1/cm, positive: turning left) a reflex-only
+robot needs ``E = kappa * V0 * wheel_base / (2 * alpha)`` to turn with it.
 """
 from __future__ import annotations
 
@@ -118,26 +130,33 @@ class SimConfig:
         Standard deviation of the Gaussian blur applied to the raster (cm).
     sensor_sigma : float
         Standard deviation of each sensor's Gaussian footprint (cm).
-    sensor_gain : float
-        Reading of a sensor over full darkness (unit-less; see module docstring).
+    error_gain : float
+        Reading of an error sensor over full darkness (unit-less; see module docstring).
+    lookahead_gain : float
+        Reading of a look-ahead sensor over full darkness.
     noise_std : float
         Standard deviation of additive Gaussian sensor noise (same unit as the
         readings); 0 disables it.  The noise is drawn from the world's seeded
         ``numpy.random.Generator``.
     line_threshold : float
-        A sensor "sees the line" when its reading exceeds this fraction of
-        ``sensor_gain``.
+        A sensor "sees the line" when its noise-free darkness (0..1) exceeds this.
     lost_line_patience : int
         A trial ends with ``lost_line`` when no sensor sees the line for this
         many consecutive steps.
     margin : float
         Empty border around the track in the raster (cm).
-    mass, inertia_scale, traction, lateral_friction, long_friction, substeps :
-        Dynamic engine only: body mass (kg), moment of inertia as a fraction
-        of a uniform disc of radius ``wheel_base/2``, per-wheel traction
-        stiffness (N per cm/s ... see ``rtcldl.sim.body``), lateral and
-        longitudinal friction limits (as accelerations, cm/s^2, per unit
-        mass share) and the number of pymunk sub-steps per step.
+    mass : float
+        Dynamic engine: body mass (kg).
+    inertia_scale : float
+        Dynamic engine: moment of inertia as a fraction of ``mass * (wheel_base/2)^2``.
+    traction : float
+        Dynamic engine: longitudinal traction rate (1/s); each wheel pushes
+        with ``mass/2 * traction * (V_wheel - v_contact)``.
+    lateral_friction, long_friction : float
+        Dynamic engine: grip limits as accelerations (cm/s^2) of each wheel's
+        mass share: beyond them the wheel slides sideways / spins.
+    substeps : int
+        Dynamic engine: pymunk steps per simulation step.
     """
 
     dt: float = 0.05
@@ -223,6 +242,24 @@ class SimConfig:
                 pos.append((row.ahead, lat, h))
                 pos.append((row.ahead, -lat, h))
         return np.ascontiguousarray(pos, dtype=np.float64)
+
+    def error_slope(self, offset: float = 0.05) -> float:
+        """``k_E = -dE/dy`` (per cm): the error sensors' small-signal gain.
+
+        Measured on the raster of a straight line (``Track.straight``) by a
+        central difference of ``E`` at lateral offsets ``+/-offset`` (cm) of a
+        robot aligned with the line; ``y > 0`` is the robot left of the line,
+        so ``E ~= -k_E * y`` with ``k_E > 0``.
+        """
+        from rtcldl.sim.track import Track
+        from rtcldl.sim.world import World
+
+        if not (isinstance(offset, (int, float)) and 0 < offset < 1.0):
+            raise ValueError(f"offset must be a number in (0, 1) cm, got {offset!r}")
+        world = World(self.replace(noise_std=0.0), track=Track.straight(200.0))
+        e_left, _ = world.place(100.0, offset, 0.0)
+        e_right, _ = world.place(100.0, -offset, 0.0)
+        return float((e_right - e_left) / (2.0 * offset))
 
     def predictor_labels(self) -> list[str]:
         """Human-readable label of each predictor: row and pair, e.g. ``"r0p3 (16cm, +/-7.0cm)"``."""

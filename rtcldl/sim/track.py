@@ -27,6 +27,7 @@ class TrackError(ValueError):
 #: Shortest usable loop (cm): the robot's sensor array spans about 20 cm.
 MIN_PERIMETER = 100.0
 _RESAMPLE_STEP = 0.5  # cm between centreline points after resampling
+_SUPERSAMPLE = 4  # drawing resolution / raster resolution
 
 
 def _fourier_loop(r0: float, terms: tuple[tuple[int, float, float], ...], n: int = 4000) -> np.ndarray:
@@ -281,21 +282,30 @@ class Track:
 
         ppu = float(config.px_per_cm)
         lo = self.points.min(axis=0) - config.margin
+        # Put whole-cm world coordinates on the centres of drawing pixels: OpenCV's thick
+        # lines are an odd number of pixels wide, so a line through a pixel centre is drawn
+        # symmetric about it (a straight line at y = 0 then reads E = 0 exactly).
+        step = 1.0 / (ppu * _SUPERSAMPLE)
+        lo = (np.floor(lo) - 0.5 * step)
         hi = self.points.max(axis=0) + config.margin
         cols = int(math.ceil((hi[0] - lo[0]) * ppu))
         rows = int(math.ceil((hi[1] - lo[1]) * ppu))
         if rows * cols > 40_000_000:
             raise TrackError(f"track raster would be {rows}x{cols} px; scale the track down "
                              "or lower px_per_cm")
-        img = np.full((rows, cols), 255, dtype=np.uint8)
+        # Draw at _SUPERSAMPLE x the resolution and average blocks down: an area-exact,
+        # symmetric line edge (OpenCV's anti-aliasing alone is biased by a fraction of a pixel).
+        ss = _SUPERSAMPLE
+        img = np.full((rows * ss, cols * ss), 255, dtype=np.uint8)
         shift = 4  # sub-pixel vertices: coordinates in 1/16 px
         # pixel (r, c) covers [c, c+1) px; OpenCV puts integer coordinates at pixel centres
-        pix = ((self.points - lo) * ppu - 0.5) * (1 << shift)
+        pix = ((self.points - lo) * ppu * ss - 0.5) * (1 << shift)
         poly = np.round(pix).astype(np.int32).reshape(-1, 1, 2)
-        thickness = max(1, int(round(config.line_width * ppu)))
+        thickness = max(1, int(round(config.line_width * ppu * ss)))
         cv2.polylines(img, [poly], isClosed=self.closed, color=0, thickness=thickness,
-                      lineType=cv2.LINE_AA, shift=shift)
-        image = img.astype(np.float32) / 255.0
+                      lineType=cv2.LINE_8, shift=shift)
+        img = cv2.resize(img.astype(np.float32), (cols, rows), interpolation=cv2.INTER_AREA)
+        image = img / np.float32(255.0)
         if config.blur_sigma > 0:
             image = cv2.GaussianBlur(image, (0, 0), sigmaX=config.blur_sigma * ppu,
                                      borderType=cv2.BORDER_REPLICATE)
