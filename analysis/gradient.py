@@ -1,0 +1,235 @@
+"""Check 4 (the gradient, paper eqs. 4 and 15) and check 8 (eq. 14 as a correlation).
+
+The cost of a run is ``J(w) = sum_t E_t^2`` with the network frozen at
+weights ``w``. Its exact gradient in z-space is
+
+    dJ/dw = sum_t 2 E_t (T_R * g_w)_t,     g_w(t) = dA_P(t)/dw,
+
+i.e. 2E correlated with T_R applied to the network's gradient signal. The
+network's gradient signal comes from rtcldl itself: with learning rate 0,
+``Network.learn(1.0)`` leaves ``delta^l = dy/ds^l`` in ``internal_errors``,
+and ``dy/dW^l = delta^l (x) Lambda^{l-1}``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import rtcldl
+from analysis.checks import CheckResult, _within
+from analysis.linear_loop import LoopSpec, disturbance, forced, make_bank, make_learner, run_loop
+
+GRAD_LOOPS = (LoopSpec("delay", 1, 0.5), LoopSpec("delay", 2, 0.9),
+              LoopSpec("integrator", 1, 0.5), LoopSpec("integrator", 2, 0.9))
+
+NETS = {
+    "linear": dict(layer_sizes=(1,), activation="linear"),
+    "tanh": dict(layer_sizes=(4, 1), activation="tanh"),
+}
+
+
+def _flat(ws) -> np.ndarray:
+    return np.concatenate([np.asarray(w).ravel() for w in ws])
+
+
+def _unflat(v: np.ndarray, like) -> list[np.ndarray]:
+    out, i = [], 0
+    for w in like:
+        out.append(v[i:i + w.size].reshape(w.shape).copy())
+        i += w.size
+    return out
+
+
+def cost(spec: LoopSpec, d: np.ndarray, net_kind: str, weights) -> tuple[float, np.ndarray]:
+    """``J = sum E^2`` of a run with the network frozen at ``weights``; also E."""
+    learner = make_learner(**NETS[net_kind], seed=0)
+    learner.network.set_weights(weights)
+    learner.learning = False
+    run = run_loop(spec, d, controller=learner.step)
+    return float(np.sum(run.e ** 2)), run.e
+
+
+def gradient_signal(d: np.ndarray, net_kind: str, weights) -> np.ndarray:
+    """``g(t) = dA_P(t)/dw`` for every weight, shape ``(n, n_weights)``, via rtcldl."""
+    u = make_bank().run(d.reshape(-1, 1))
+    net = rtcldl.Network(n_inputs=u.shape[1], **NETS[net_kind], learning_rate=0.0, seed=0)
+    net.set_weights(weights)
+    g = np.zeros((d.size, _flat(weights).size))
+    for t in range(d.size):
+        net.forward(u[t])
+        net.learn(1.0)  # learning rate 0: only the deltas are computed
+        deltas = net.internal_errors
+        inputs = [u[t]] + net.layer_outputs[:-1]
+        g[t] = np.concatenate([np.outer(dl, x).ravel() for dl, x in zip(deltas, inputs)])
+    return g
+
+
+def zspace_gradient(spec: LoopSpec, e: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """``sum_t 2 E_t (T_R * g)_t`` with T_R from rtcldl.zspace (python-control)."""
+    t_r = spec.zspace().T_R
+    return np.array([2.0 * np.dot(e, forced(t_r, g[:, i])) for i in range(g.shape[1])])
+
+
+def fd_gradient(spec, d, net_kind, weights, h: float) -> np.ndarray:
+    """Central finite differences of ``J``, re-running the closed loop for each."""
+    w0 = _flat(weights)
+    out = np.zeros(w0.size)
+    for i in range(w0.size):
+        wp, wm = w0.copy(), w0.copy()
+        wp[i] += h
+        wm[i] -= h
+        out[i] = (cost(spec, d, net_kind, _unflat(wp, weights))[0]
+                  - cost(spec, d, net_kind, _unflat(wm, weights))[0]) / (2.0 * h)
+    return out
+
+
+def check_gradient(n: int = 400, seed: int = 0, loops=GRAD_LOOPS):
+    """Check 4: finite-difference gradient against the z-space prediction."""
+    d = disturbance(n, seed + 4)
+    results, fig = [], {"rows": []}
+    for net_kind, h, key in (("linear", 1e-3, "4-linear"), ("tanh", 1e-4, "4-tanh")):
+        worst, where = 0.0, ""
+        for spec in loops:
+            ref = rtcldl.Network(n_inputs=5, **NETS[net_kind], learning_rate=0.0, seed=seed + 7,
+                                 init="uniform_symmetric")
+            w = ref.weights
+            _, e = cost(spec, d, net_kind, w)
+            pred = zspace_gradient(spec, e, gradient_signal(d, net_kind, w))
+            fd = fd_gradient(spec, d, net_kind, w, h)
+            rel = float(np.linalg.norm(fd - pred) / np.linalg.norm(pred))
+            fig["rows"].append((net_kind, spec.label, rel))
+            if rel >= worst:
+                worst, where = rel, spec.label
+        n_w = _flat(w).size
+        results.append(CheckResult(
+            name=f"4 gradient (eqs. 4, 15), {net_kind} net" + (" [4, 1]" if net_kind == "tanh" else " [1]"),
+            equation="d(sum E^2)/dw = sum 2E (T_R * dA_P/dw)",
+            measured=worst, tolerance=1e-4, passed=_within(worst, 1e-4), key=key,
+            note=(f"|FD - z-space| / |z-space| over all {n_w} weights, central differences h={h:g}, "
+                  f"{len(loops)} loops x {n} ticks; worst: {where}"),
+        ))
+    return results, fig
+
+
+# ---------------------------------------------------------------- cosine sweep
+def stability_limit(family: str, delay: int) -> float:
+    """Largest stable P gain of the family (bisection on rtcldl.zspace's stability)."""
+    lo, hi = 0.0, 4.0
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if LoopSpec(family, delay, mid).zspace().stability().stable:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def update_direction(spec: LoopSpec, d: np.ndarray, error_filter=None, eta: float = 1e-10) -> np.ndarray:
+    """The weight change rtcldl's learner applies over a run from w = 0, per unit eta.
+
+    ``eta`` is so small that the loop hardly changes: this is the learner's
+    update direction at ``w = 0``."""
+    learner = make_learner(learning_rate=eta, init="zeros", error_filter=error_filter, lag=1)
+    run_loop(spec, d, controller=learner.step)
+    return _flat(learner.network.weights) / eta
+
+
+def cosine_sweep(n: int = 1000, seed: int = 0, delays=(1, 2, 3, 4),
+                 fractions=(0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 0.97)):
+    """Cosine between the learner's update and the true descent direction -dJ/dw.
+
+    For both Q_R families, loop delays ``delays`` and P gains at ``fractions``
+    of the stability limit; the network is the linear one over the paper's
+    resonator bank, at ``w = 0`` (the start of learning).
+    """
+    from rtcldl.zspace import design_error_filter
+
+    d = disturbance(n, seed + 5)
+    g = make_bank().run(d.reshape(-1, 1))  # dA_P/dW for the linear net: the bank's outputs
+    rows = []
+    for family in ("delay", "integrator"):
+        for dl in delays:
+            hmax = stability_limit(family, dl)
+            for r in fractions:
+                spec = LoopSpec(family, dl, r * hmax)
+                e = run_loop(spec, d).e  # w = 0: A_P = 0
+                descent = -zspace_gradient(spec, e, g)
+                row = {"family": family, "delay": dl, "fraction": r, "gain": spec.gain}
+                loop = spec.zspace()
+                # H_R = 0 on the integrator: T_R = -Q_R keeps the pole at 1, no stable filter exists.
+                filt = design_error_filter(loop).sos if loop.stability().stable else None
+                for name, ef in (("T_R=1", None), ("T_R filter", filt)):
+                    if name == "T_R filter" and filt is None:
+                        row[name] = float("nan")
+                        continue
+                    upd = update_direction(spec, d, ef)
+                    row[name] = float(np.dot(upd, descent) / (np.linalg.norm(upd) * np.linalg.norm(descent)))
+                rows.append(row)
+    return rows
+
+
+def check_descent(rows) -> list[CheckResult]:
+    """Checks 4c/4d: is each update rule a descent direction across the sweep?"""
+    out = []
+    for name, key in (("T_R=1", "4-cos-paper"), ("T_R filter", "4-cos-filter")):
+        rows_ok = [r for r in rows if np.isfinite(r[name])]
+        cos = np.array([r[name] for r in rows_ok])
+        bad = [r for r in rows_ok if r[name] <= 0.0]
+        where = ", ".join(f"{r['family']} d={r['delay']} H={r['gain']:.2f}" for r in bad[:6])
+        more = "" if len(bad) <= 6 else f" and {len(bad) - 6} more"
+        out.append(CheckResult(
+            name=f"4 {name} update is a descent direction",
+            equation="cos(dw_rule, -dJ/dw) > 0" + ("  (rule: dw ~ E x Lambda)" if name == "T_R=1"
+                                                    else "  (rule: dw ~ (F*E) x Lambda, F ~ -T_R)"),
+            measured=float(cos.min()), tolerance=0.0, passed=bool(cos.min() > 0.0), key=key,
+            note=(f"measured = min cosine over {len(rows_ok)} loops (delay & integrator, Q_R delay "
+                  f"1-4, H_R 0-97% of the stability limit), median {np.median(cos):.3f}; "
+                  + (f"not a descent direction at: {where}{more}" if bad else "descent everywhere")),
+        ))
+    return out
+
+
+# ---------------------------------------------------------------- check 8
+def _recording(learner, u: np.ndarray):
+    """``learner.step`` that also stores the bank's output u(t) (the inputs of tick t's forward pass)."""
+    tick = iter(range(u.shape[0]))
+
+    def controller(p, e):
+        a = learner.step(p, e)
+        u[next(tick)] = learner.filterbank.output
+        return a
+
+    return controller
+
+
+def check_eq14(n: int = 800, seed: int = 0, spec: LoopSpec = LoopSpec("integrator", 1, 0.5)):
+    """Check 8: rtcldl's accumulated update equals eta x the z^0 coefficient of Phi(z) Lambda(z^-1)."""
+    from rtcldl.zspace import design_error_filter
+
+    d = disturbance(n, seed + 6)
+    eta = 1e-3
+    worst, notes = 0.0, []
+    for lag in (0, 1):
+        for label, ef in (("T_R=1", None), ("T_R filter", design_error_filter(spec.zspace()))):
+            learner = make_learner(learning_rate=eta, init="zeros", error_filter=None if ef is None else ef.sos,
+                                   lag=lag)
+            u = np.zeros((n, learner.filterbank.n_outputs))
+            run = run_loop(spec, d, controller=_recording(learner, u))
+            dw = _flat(learner.network.weights)
+            phi = run.e if ef is None else ef.apply(run.e)  # the error the network sees
+            # Phi(z) Lambda(z^-1) is the cross-correlation; its z^-k coefficient is sum_t phi[t] u[t-k].
+            corr = np.array([np.correlate(phi, u[:, i], mode="full")[n - 1 + lag] for i in range(u.shape[1])])
+            rel = float(np.linalg.norm(dw - eta * corr) / np.linalg.norm(eta * corr))
+            if lag == 0:
+                worst = max(worst, rel)
+                # The literal reading Lambda(-z) = sum u[t] (-z)^-t gives, at z^0, only phi[0] u[0].
+                lit = eta * phi[0] * u[0]
+                notes.append(f"{label}: {rel:.2g} (literal Lambda(-z): {np.linalg.norm(dw - lit) / np.linalg.norm(dw):.2g})")
+            else:
+                notes.append(f"lag=1 {label} vs z^-1 coefficient: {rel:.2g}")
+    return [CheckResult(
+        name="8 update = eq. 14 correlation at lag 0",
+        equation="sum_t dw_t = eta [Phi(z) Lambda(z^-1)]_{z^0} = eta sum_t Phi_t Lambda_t",
+        measured=worst, tolerance=1e-9, passed=_within(worst, 1e-9), key="8",
+        note=("Lambda(-z) read as Lambda(z^-1) (time reversal; -s in Laplace terms); linear net over the "
+              f"resonator bank, lag=0, eta={eta:g}, {spec.label}; " + "; ".join(notes)),
+    )], {}
