@@ -55,14 +55,21 @@ def error_filter_sos(error_filter: Any) -> np.ndarray:
         if b.size == 0 or a.size == 0 or a[0] == 0.0:
             raise ValueError("error_filter: b and a must be non-empty with a[0] != 0")
         b, a = b / a[0], a / a[0]
+        nz = np.flatnonzero(b)
+        if nz.size == 0:
+            raise ValueError("error_filter: b must not be all zeros")
+        delay = int(nz[0])  # leading zeros of b are a pure delay z^-delay
+        b = b[delay:]
         n = max(len(b), len(a))
-        # Pad to equal length so tf2sos keeps pure delays in the numerator.
+        # Equal lengths keep tf2sos from reading trailing zeros as anything else.
         b = np.concatenate([b, np.zeros(n - len(b))])
         a = np.concatenate([a, np.zeros(n - len(a))])
-        if n == 1:
-            sos = np.array([[b[0], 0.0, 0.0, 1.0, 0.0, 0.0]])
-        else:
-            sos = signal.tf2sos(b, a)
+        sections = [np.array([[b[0], 0.0, 0.0, 1.0, 0.0, 0.0]])] if n == 1 else [signal.tf2sos(b, a)]
+        # tf2sos cannot hold a delay, so it gets sections of its own.
+        sections += [np.array([[0.0, 0.0, 1.0, 1.0, 0.0, 0.0]])] * (delay // 2)
+        if delay % 2:
+            sections.append(np.array([[0.0, 1.0, 0.0, 1.0, 0.0, 0.0]]))
+        sos = np.vstack(sections)
     else:
         sos = as_float_array(error_filter, "error_filter", ndim=2)
         if sos.shape[1] != 6 or sos.shape[0] < 1:

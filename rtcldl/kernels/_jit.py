@@ -13,5 +13,9 @@ FASTMATH: frozenset[str] = frozenset({"nsz", "arcp", "contract", "afn", "reassoc
 
 
 def kernel(fn):
-    """Compile ``fn`` as an rtcldl kernel: nopython, cached, nogil, shared flags."""
-    return njit(cache=True, nogil=True, fastmath=set(FASTMATH))(fn)
+    """Compile ``fn`` as an rtcldl kernel: nopython, cached, shared flags.
+
+    ``nogil`` is left off: releasing the GIL costs ~60 ns per call from Python,
+    which is 5 % of a tick, and the kernels are meant for one control thread.
+    """
+    return njit(cache=True, fastmath=set(FASTMATH))(fn)

@@ -11,7 +11,7 @@ Filter bank layout (``BANK_*``)::
 
 Network layout: a header (``NET_*``) followed by one record of ``LAYER_REC``
 ints per layer (``LAY_*``).  Network state holds a small scalar header
-(``NS_*``) and, per layer, the parameters ``[eta, eta_bias, gain, wbound]``.
+(``NS_*``) and, per layer, the parameters ``[eta, eta_bias, gain, wbound, step]``.
 
 Learner layout: a header (``LRN_*``) whose entries locate the bank's and the
 network's own state/layout inside the learner's combined arrays.
@@ -49,14 +49,15 @@ LAY_OFF_B = 5
 LAY_OFF_S = 6      # pre-activations s^l of the last forward pass
 LAY_OFF_Y = 7      # activations Lambda^l of the last forward pass
 LAY_OFF_D = 8      # deltas of the last learn
-LAY_OFF_PAR = 9    # [eta, eta_bias, gain, wbound]
+LAY_OFF_PAR = 9    # [eta, eta_bias, gain, wbound, step]
 LAYER_REC = 10
 
 PAR_ETA = 0
 PAR_ETA_B = 1
 PAR_GAIN = 2
 PAR_WBOUND = 3     # an upper bound of max|W| kept so divergence checks stay O(n)
-PAR_LEN = 4
+PAR_STEP = 4       # bound of this update's largest change, from the divergence check
+PAR_LEN = 5
 
 NS_UPDATES = 0     # number of weight updates applied
 NS_HAS_FORWARD = 1 # 1.0 once a forward pass has filled s and y

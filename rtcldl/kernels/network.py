@@ -16,7 +16,7 @@ from .layout import (
     ERR_X_NONFINITE, ERR_X_SHAPE, LAY_ACT, LAY_BIAS, LAY_M, LAY_N, LAY_OFF_B, LAY_OFF_D,
     LAY_OFF_PAR, LAY_OFF_S, LAY_OFF_W, LAY_OFF_Y, LAYER_REC, NET_HDR, NET_NIN, NET_NLAYERS,
     NET_NOUT, NET_OFF_ERR, NET_OFF_INPUT, NET_PROP, NS_HAS_FORWARD, NS_UPDATES, OK, PAR_ETA,
-    PAR_ETA_B, PAR_GAIN, PAR_LEN, PAR_WBOUND, PROP_BACKPROP,
+    PAR_ETA_B, PAR_GAIN, PAR_LEN, PAR_STEP, PAR_WBOUND, PROP_BACKPROP,
 )
 
 # Updates whose worst case stays below this cannot overflow a float64 weight.
@@ -60,7 +60,7 @@ def _error(state, layout):
 def layer_views(state, layout, l):
     """Views ``(W, b, s, y, d, par)`` of layer ``l`` inside ``state``.
 
-    ``par`` is ``[eta, eta_bias, gain, wbound]``.  Safe to keep after the call.
+    ``par`` is ``[eta, eta_bias, gain, wbound, step]``.  Safe to keep after the call.
     """
     r = NET_HDR + l * LAYER_REC
     n = layout[r + LAY_N]
@@ -168,12 +168,14 @@ def network_propagate(state, layout) -> int:
 
 @kernel
 def _absmax(v) -> float:
+    """``max |v|``, or NaN if any entry is NaN or inf (branch-free, so it vectorises)."""
     m = 0.0
+    poison = 0.0
     for i in range(v.shape[0]):
         a = abs(v[i])
-        if not a <= m:  # also catches NaN
-            m = a
-    return m
+        m = max(m, a)
+        poison += a * 0.0  # NaN iff some entry is NaN or inf
+    return m + poison
 
 
 @kernel
@@ -206,6 +208,7 @@ def _layer_update_safe(W, b, x, d, par) -> bool:
     recomputed, and only then is the update checked element by element.
     """
     step = _step_bound(par, x, d)
+    par[PAR_STEP] = step
     if not step <= _SAFE:  # NaN delta or input, or a hopeless step
         return False
     if par[PAR_WBOUND] + step <= _SAFE:
@@ -237,7 +240,7 @@ def network_apply(state, layout) -> int:
         dense_update(W, x, d, par[PAR_ETA])
         if layout[NET_HDR + l * LAYER_REC + LAY_BIAS] != 0 and par[PAR_ETA_B] != 0.0:
             bias_update(b, d, par[PAR_ETA_B])
-        par[PAR_WBOUND] += _step_bound(par, x, d)
+        par[PAR_WBOUND] += par[PAR_STEP]
     state[NS_UPDATES] += 1.0
     return OK
 
