@@ -261,3 +261,17 @@ def test_import_does_not_pull_in_control(stmt):
     code = f"{stmt}; import sys; assert 'control' not in sys.modules, 'control imported'; " \
            f"assert 'matplotlib' not in sys.modules, 'matplotlib imported'"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_error_slope_continuum_fallback_close_to_the_raster():
+    # Without error_slope() the continuum sensor model is used; it must agree with
+    # the simulation's raster measurement to a few per cent.
+    config = pytest.importorskip("rtcldl.sim.config")
+    from rtcldl.zspace.linefollower import error_slope_from_config
+
+    cfg = config.SimConfig()
+    fields = {k: getattr(cfg, k) for k in ("line_width", "blur_sigma", "sensor_sigma", "error_gain",
+                                           "error_half_spacing")}
+    k_cont, source = error_slope_from_config(SimpleNamespace(**fields))
+    assert source.startswith("continuum")
+    assert k_cont == pytest.approx(cfg.error_slope(), rel=0.05)

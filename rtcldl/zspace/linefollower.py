@@ -44,23 +44,23 @@ def error_slope_from_config(config: Any) -> tuple[float, str]:
     simulation's sensor: a line of width ``line_width`` blurred by
     ``blur_sigma`` and seen through a Gaussian footprint ``sensor_sigma``, so
     the darkness profile is ``g [Phi((u + w/2)/s) - Phi((u - w/2)/s)]`` with
-    ``s^2 = blur_sigma^2 + sensor_sigma^2`` and ``g = sensor_gain``, and
+    ``s^2 = blur_sigma^2 + sensor_sigma^2`` and ``g = error_gain``, and
     ``k_E = 2 |profile'(error_half_spacing)|``.
     """
     if hasattr(config, "error_slope") and callable(config.error_slope):
         k = float(config.error_slope())
         source = "SimConfig.error_slope()"
     else:
-        for name in ("line_width", "blur_sigma", "sensor_sigma", "sensor_gain"):
+        for name in ("line_width", "blur_sigma", "sensor_sigma", "error_gain"):
             if not hasattr(config, name):
                 raise TypeError(f"config has no error_slope() and no {name!r} for the sensor model")
         s = math.hypot(float(config.blur_sigma), float(config.sensor_sigma))
         w2 = 0.5 * float(config.line_width)
         h = float(config.error_half_spacing)
         phi = lambda u: math.exp(-0.5 * u * u) / math.sqrt(2.0 * math.pi)  # noqa: E731
-        slope = float(config.sensor_gain) / s * (phi((h + w2) / s) - phi((h - w2) / s))
+        slope = float(config.error_gain) / s * (phi((h + w2) / s) - phi((h - w2) / s))
         k = 2.0 * abs(slope)
-        source = "continuum sensor model (line_width, blur_sigma, sensor_sigma, sensor_gain)"
+        source = "continuum sensor model (line_width, blur_sigma, sensor_sigma, error_gain)"
     if not math.isfinite(k) or k <= 0.0:
         raise ValueError(f"error slope must be finite and > 0, got {k!r}")
     return k, source
