@@ -135,9 +135,10 @@ class SimConfig:
     lookahead_gain : float
         Reading of a look-ahead sensor over full darkness.
     noise_std : float
-        Standard deviation of additive Gaussian sensor noise (same unit as the
-        readings); 0 disables it.  The noise is drawn from the world's seeded
-        ``numpy.random.Generator``.
+        Standard deviation of additive Gaussian sensor noise as a fraction of
+        each sensor's gain (full scale); 0 disables it.  Drawn from the world's
+        seeded ``numpy.random.Generator``.  The default 1 % makes repeats of a
+        trial differ, as they do on a real robot.
     line_threshold : float
         A sensor "sees the line" when its noise-free darkness (0..1) exceeds this.
     lost_line_patience : int
@@ -174,7 +175,7 @@ class SimConfig:
     sensor_sigma: float = 0.4
     error_gain: float = 0.1
     lookahead_gain: float = 1.0
-    noise_std: float = 0.0
+    noise_std: float = 0.01
     line_threshold: float = 0.05
     lost_line_patience: int = 40
     margin: float = 30.0

@@ -15,7 +15,7 @@ import numpy as np
 from rtcldl.sim import _kernels
 from rtcldl.sim.body import ENGINES, make_drive
 from rtcldl.sim.config import SimConfig
-from rtcldl.sim.track import Track
+from rtcldl.sim.track import Raster, Track
 
 __all__ = ["World"]
 
@@ -45,6 +45,8 @@ class World:
         Body model (see :mod:`rtcldl.sim.body`).
     seed : int
         Seed of the world's ``numpy.random.Generator`` (sensor noise).
+    raster : Raster, optional
+        A raster of this track made with this config (re-use saves ~0.1 s per world).
 
     Notes
     -----
@@ -55,7 +57,7 @@ class World:
     """
 
     def __init__(self, config: SimConfig | None = None, track: TrackLike = "wavy",
-                 engine: str = "kinematic", seed: int = 0) -> None:
+                 engine: str = "kinematic", seed: int = 0, raster: Raster | None = None) -> None:
         if config is None:
             config = SimConfig()
         if not isinstance(config, SimConfig):
@@ -68,7 +70,7 @@ class World:
         self.track = Track.resolve(track)
         self.engine = engine
         self.seed = int(seed)
-        self.raster = self.track.rasterise(config)
+        self.raster = self.track.rasterise(config) if raster is None else raster
         self._img = self.raster.sensed
         self._local = config.sensor_positions()
         n = self._local.shape[0]
@@ -137,7 +139,9 @@ class World:
         row = 0
         if self.config.noise_std > 0:
             if self._noise_row >= _NOISE_BLOCK:
+                # relative to each sensor's gain: a fraction of its full scale
                 self._noise = self._rng.normal(0.0, self.config.noise_std, self._noise.shape)
+                self._noise *= self._local[:, 2]
                 self._noise_row = 0
             row = self._noise_row
             self._noise_row += 1
