@@ -123,28 +123,34 @@ def stability_limit(family: str, delay: int) -> float:
     return lo
 
 
-def update_direction(spec: LoopSpec, d: np.ndarray, error_filter=None, eta: float = 1e-10) -> np.ndarray:
+BANKS = {"resonator": 5, "delay": 8}  # bank kind -> number of filters / taps
+
+
+def update_direction(spec: LoopSpec, d: np.ndarray, error_filter=None, eta: float = 1e-10,
+                     bank: str = "resonator") -> np.ndarray:
     """The weight change rtcldl's learner applies over a run from w = 0, per unit eta.
 
     ``eta`` is so small that the loop hardly changes: this is the learner's
     update direction at ``w = 0``."""
-    learner = make_learner(learning_rate=eta, init="zeros", error_filter=error_filter, lag=1)
+    learner = make_learner(n_filters=BANKS[bank], bank=bank, learning_rate=eta, init="zeros",
+                           error_filter=error_filter, lag=1)
     run_loop(spec, d, controller=learner.step)
     return _flat(learner.network.weights) / eta
 
 
 def cosine_sweep(n: int = 1000, seed: int = 0, delays=(1, 2, 3, 4),
-                 fractions=(0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 0.97)):
+                 fractions=(0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 0.97), bank: str = "resonator"):
     """Cosine between the learner's update and the true descent direction -dJ/dw.
 
     For both Q_R families, loop delays ``delays`` and P gains at ``fractions``
     of the stability limit; the network is the linear one over the paper's
-    resonator bank, at ``w = 0`` (the start of learning).
+    resonator bank (or a delay line, ``bank="delay"``), at ``w = 0`` (the
+    start of learning).
     """
     from rtcldl.zspace import design_error_filter
 
     d = disturbance(n, seed + 5)
-    g = make_bank().run(d.reshape(-1, 1))  # dA_P/dW for the linear net: the bank's outputs
+    g = make_bank(BANKS[bank], bank).run(d.reshape(-1, 1))  # dA_P/dW of the linear net: the bank's outputs
     rows = []
     for family in ("delay", "integrator"):
         for dl in delays:
@@ -153,7 +159,7 @@ def cosine_sweep(n: int = 1000, seed: int = 0, delays=(1, 2, 3, 4),
                 spec = LoopSpec(family, dl, r * hmax)
                 e = run_loop(spec, d).e  # w = 0: A_P = 0
                 descent = -zspace_gradient(spec, e, g)
-                row = {"family": family, "delay": dl, "fraction": r, "gain": spec.gain}
+                row = {"family": family, "delay": dl, "fraction": r, "gain": spec.gain, "bank": bank}
                 loop = spec.zspace()
                 # H_R = 0 on the integrator: T_R = -Q_R keeps the pole at 1, no stable filter exists.
                 filt = design_error_filter(loop).sos if loop.stability().stable else None
@@ -161,28 +167,40 @@ def cosine_sweep(n: int = 1000, seed: int = 0, delays=(1, 2, 3, 4),
                     if name == "T_R filter" and filt is None:
                         row[name] = float("nan")
                         continue
-                    upd = update_direction(spec, d, ef)
+                    upd = update_direction(spec, d, ef, bank=bank)
                     row[name] = float(np.dot(upd, descent) / (np.linalg.norm(upd) * np.linalg.norm(descent)))
                 rows.append(row)
     return rows
 
 
 def check_descent(rows) -> list[CheckResult]:
-    """Checks 4c/4d: is each update rule a descent direction across the sweep?"""
+    """Is each update rule a descent direction across the sweep (per filter bank)?"""
     out = []
-    for name, key in (("T_R=1", "4-cos-paper"), ("T_R filter", "4-cos-filter")):
+    banks = sorted({r["bank"] for r in rows}, key=lambda b: list(BANKS).index(b))
+    for bank in banks:
+        out += _descent(bank, [r for r in rows if r["bank"] == bank])
+    return out
+
+
+def _descent(bank: str, rows) -> list[CheckResult]:
+    out = []
+    what = "resonator bank (T 3..10, Q 0.51)" if bank == "resonator" else f"delay line ({BANKS[bank]} taps)"
+    bank_name = "resonator" if bank == "resonator" else "delay-line"
+    for name, key in (("T_R=1", f"4-cos-paper-{bank}"), ("T_R filter", f"4-cos-filter-{bank}")):
         rows_ok = [r for r in rows if np.isfinite(r[name])]
         cos = np.array([r[name] for r in rows_ok])
         bad = [r for r in rows_ok if r[name] <= 0.0]
         where = ", ".join(f"{r['family']} d={r['delay']} H={r['gain']:.2f}" for r in bad[:6])
         more = "" if len(bad) <= 6 else f" and {len(bad) - 6} more"
         out.append(CheckResult(
-            name=f"4 {name} update is a descent direction",
+            name=f"4 {name} update is a descent direction, {bank_name} bank",
             equation="cos(dw_rule, -dJ/dw) > 0" + ("  (rule: dw ~ E x Lambda)" if name == "T_R=1"
                                                     else "  (rule: dw ~ (F*E) x Lambda, F ~ -T_R)"),
             measured=float(cos.min()), tolerance=0.0, passed=bool(cos.min() > 0.0), key=key,
             note=(f"measured = min cosine over {len(rows_ok)} loops (delay & integrator, Q_R delay "
-                  f"1-4, H_R 0-97% of the stability limit), median {np.median(cos):.3f}; "
+                  f"{min(r['delay'] for r in rows)}-{max(r['delay'] for r in rows)}, H_R 0-97% of the "
+                  f"stability limit), linear net over the {what}, w = 0, lag=1; "
+                  f"median {np.median(cos):.3f}, cos > 0 at {int(np.sum(cos > 0))}/{cos.size}; "
                   + (f"not a descent direction at: {where}{more}" if bad else "descent everywhere")),
         ))
     return out
