@@ -195,7 +195,7 @@ class ClosedLoopLearner:
         # Fast path: the checks below cost ~0.1 us; the kernel validates values.
         if x.__class__ is not _ndarray or x.dtype is not F64 or x.ndim != 1:
             x = as_float_array(x, "predictors", ndim=1, finite=False)
-        if error.__class__ is float:
+        if isinstance(error, float):  # also numpy.float64
             a = _tick(self._state, self._layout, x, error)
         else:
             e = self._error_array(error)

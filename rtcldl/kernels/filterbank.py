@@ -73,11 +73,22 @@ def bank_check(layout, x) -> int:
     """Return a status code for input ``x``: ``OK``, wrong length, or non-finite."""
     if x.shape[0] != layout[BANK_NCH]:
         return ERR_X_SHAPE
+    poison = 0.0
     for i in range(x.shape[0]):
-        v = x[i]
-        if v - v != 0.0:  # NaN or +-inf
-            return ERR_X_NONFINITE
+        poison += x[i] * 0.0  # NaN iff some entry is NaN or inf
+    if poison != 0.0:
+        return ERR_X_NONFINITE
     return OK
+
+
+@kernel
+def _bank_advance(state, layout, x):
+    """``bank_step`` without the input check (for callers that already checked)."""
+    sos, zi, out = _bank_views(state, layout)
+    if layout[BANK_KIND] == KIND_IIR:
+        sos_bank_step(sos, zi, x, out)
+    else:
+        delay_bank_step(out, x, out)
 
 
 @kernel
@@ -90,11 +101,7 @@ def bank_step(state, layout, x) -> int:
     st = bank_check(layout, x)
     if st != OK:
         return st
-    sos, zi, out = _bank_views(state, layout)
-    if layout[BANK_KIND] == KIND_IIR:
-        sos_bank_step(sos, zi, x, out)
-    else:
-        delay_bank_step(out, x, out)
+    _bank_advance(state, layout, x)
     return OK
 
 

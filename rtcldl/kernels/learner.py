@@ -17,14 +17,14 @@ import math
 
 from ._jit import kernel
 from ._views import view1d, view2d
-from .filterbank import _bank_views, bank_check, bank_step
+from .filterbank import _bank_advance, _bank_views, bank_check
 from .layout import (
     ERR_E_NONFINITE, ERR_E_SHAPE, ERR_OUTPUT_NONFINITE, FLAG_ESCRATCH, FLAG_LEARNING,
     FLAG_STATUS, FLAG_TICKS, LRN_LAG, LRN_LEN_BANK, LRN_LEN_NET, LRN_LLEN_BANK, LRN_LLEN_NET,
     LRN_LOFF_BANK, LRN_LOFF_NET, LRN_NOUT, LRN_NSEC, LRN_OFF_BANK, LRN_OFF_C, LRN_OFF_EFCOEF,
     LRN_OFF_EFSTATE, LRN_OFF_FLAGS, LRN_OFF_NET, NS_HAS_FORWARD, OK,
 )
-from .network import _error, _output, network_forward, network_learn_stored
+from .network import _error, _forward, _output, network_learn_stored
 
 
 @kernel
@@ -137,10 +137,7 @@ def learner_check(state, layout, x, e) -> int:
 
 @kernel
 def _tick(state, layout, x, e) -> float:
-    # A refused input returns before anything is written, so the caller can
-    # re-derive the reason with learner_check and the state is untouched.
-    if learner_check(state, layout, x, e) != OK:
-        return math.nan
+    """A tick on inputs already accepted by ``learner_check``."""
     bs, bl, ns, nl = _parts(state, layout)
     n_out = layout[LRN_NOUT]
     lag1 = layout[LRN_LAG] == 1
@@ -148,8 +145,8 @@ def _tick(state, layout, x, e) -> float:
         st = _learn(state, layout, ns, nl, e)
         if st != OK:
             return _set_status(state, layout, st)
-    bank_step(bs, bl, x)
-    st = network_forward(ns, nl, _bank_views(bs, bl)[2])
+    _bank_advance(bs, bl, x)
+    st = _forward(ns, nl, _bank_views(bs, bl)[2])
     if st != OK:
         return _set_status(state, layout, ERR_OUTPUT_NONFINITE)
     y = _output(ns, nl)
@@ -194,9 +191,18 @@ def learner_tick(state, layout, x, error: float) -> float:
 
 
 @kernel
+def _checked_tick(state, layout, x, e) -> float:
+    # A refused input returns before anything is written, so the caller can
+    # re-derive the reason with learner_check and the state is untouched.
+    if learner_check(state, layout, x, e) != OK:
+        return math.nan
+    return _tick(state, layout, x, e)
+
+
+@kernel
 def learner_tick_vec(state, layout, x, e) -> float:
     """As ``learner_tick`` with one error per output (``e`` of length ``n_out``)."""
-    return _tick(state, layout, x, e)
+    return _checked_tick(state, layout, x, e)
 
 
 @kernel
@@ -208,7 +214,7 @@ def learner_run(state, layout, P, E, out) -> int:
     and leaves its status in the state.
     """
     for t in range(P.shape[0]):
-        a = _tick(state, layout, P[t], E[t])
+        a = _checked_tick(state, layout, P[t], E[t])
         if a - a != 0.0:
             return t
         out[t] = a

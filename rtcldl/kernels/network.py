@@ -103,11 +103,28 @@ def network_error(state, layout):
 
 @kernel
 def _finite(v) -> bool:
+    """True if no entry is NaN or inf (branch-free, so it vectorises)."""
+    poison = 0.0
     for i in range(v.shape[0]):
-        x = v[i]
-        if x - x != 0.0:  # NaN or +-inf
-            return False
-    return True
+        poison += v[i] * 0.0  # 0 for finite entries, NaN otherwise
+    return poison == 0.0
+
+
+@kernel
+def _forward(state, layout, u) -> int:
+    """``network_forward`` without the input check (``u`` has the right length)."""
+    inp = _input(state, layout, 0)
+    for i in range(u.shape[0]):
+        inp[i] = u[i]
+    for l in range(layout[NET_NLAYERS]):
+        r = NET_HDR + l * LAYER_REC
+        W, b, s, y, d, par = _layer(state, layout, l)
+        dense_forward(W, b, layout[r + LAY_BIAS] != 0, par[PAR_GAIN], layout[r + LAY_ACT],
+                      _input(state, layout, l), s, y)
+    state[NS_HAS_FORWARD] = 1.0
+    if not _finite(_output(state, layout)):
+        return ERR_OUTPUT_NONFINITE
+    return OK
 
 
 @kernel
@@ -121,17 +138,7 @@ def network_forward(state, layout, u) -> int:
         return ERR_X_SHAPE
     if not _finite(u):
         return ERR_X_NONFINITE
-    inp = _input(state, layout, 0)
-    inp[:] = u
-    for l in range(layout[NET_NLAYERS]):
-        r = NET_HDR + l * LAYER_REC
-        W, b, s, y, d, par = _layer(state, layout, l)
-        dense_forward(W, b, layout[r + LAY_BIAS] != 0, par[PAR_GAIN], layout[r + LAY_ACT],
-                      _input(state, layout, l), s, y)
-    state[NS_HAS_FORWARD] = 1.0
-    if not _finite(_output(state, layout)):
-        return ERR_OUTPUT_NONFINITE
-    return OK
+    return _forward(state, layout, u)
 
 
 @kernel
