@@ -300,15 +300,20 @@ class LearnerConfig:
     activation : str
         Activation of every layer.
     init, init_scale :
-        Weight initialisation (see :class:`rtcldl.Network`).  The default,
-        symmetric uniform with scales ``(1.0, 1.0, 0.01)``, gives hidden layers
-        whose units respond strongly (so the error's gradient reaching each
-        layer is not starved) and an output layer small enough that the
-        untrained network barely steers: the robot starts as a reflex-only
-        robot, whatever the seed, and the direction of the predictive steering
-        is learnt, not built in.  (An all-positive init, like the reference
-        library's, happens to steer the right way from the start, which would
-        credit the init with part of the learning.)
+        Weight initialisation (see :class:`rtcldl.Network`).  The default is
+        symmetric uniform with per-layer scales ``(1.0, 1.0, 0.0)``: hidden
+        weights ``U[-1, 1]``, whose tanh units respond strongly to the filtered
+        predictors (so the output layer learns quickly from them), and an output
+        layer that starts at **zero**.  The untrained network therefore outputs
+        ``A_P = 0`` exactly: every trial starts as a reflex-only robot, whatever
+        the seed, and neither the size nor the direction of the predictive
+        steering is built in.  (The reference library's all-positive
+        ``U[0, 1]``-style init happens to steer the right way from the start,
+        crediting the init with part of the learning; a non-zero random output
+        layer adds a random steering bias that can throw the robot off the line
+        before it has learnt.)  A zero output layer does not stall learning:
+        its first update is ``eta * E * h``, after which the error reaches the
+        hidden layers too.
     lag : int
         Learner timing (see :class:`rtcldl.ClosedLoopLearner`).
     """
@@ -320,7 +325,7 @@ class LearnerConfig:
     layer_sizes: tuple[int, ...] = (12, 6, 1)
     activation: str = "tanh"
     init: str = "uniform_symmetric"
-    init_scale: tuple[float, ...] | float | None = (1.0, 1.0, 0.01)
+    init_scale: tuple[float, ...] | float | None = (1.0, 1.0, 0.0)
     lag: int = 1
 
     def to_dict(self) -> dict[str, Any]:

@@ -1,0 +1,228 @@
+"""``rtcldl sim`` (one line-follower trial) and ``rtcldl reproduce`` (the paper's study)."""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from typing import Any
+
+_TRACK_HELP = "a built-in track (wavy, oval, twisty) or a CSV file of x,y rows in cm (default: wavy)"
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
+    return v
+
+
+def _rate(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v) or v < 0:
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {text!r}")
+    return v
+
+
+def _fraction(text: str) -> float:
+    v = _rate(text)
+    if v >= 1:
+        raise argparse.ArgumentTypeError(f"expected a fraction in [0, 1), got {text!r}")
+    return v
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``sim`` and ``reproduce`` subcommands."""
+    p = subparsers.add_parser(
+        "sim", help="run one simulated line-follower trial",
+        description="Run one line-follower trial (reflex only, or reflex + closed-loop deep "
+                    "learning) and summarise it; a reflex-only run on the same track and seed "
+                    "gives the reference for the success step.")
+    p.add_argument("--mode", choices=("reflex", "learn"), default="learn",
+                   help="reflex only, or with learning (default: learn)")
+    p.add_argument("--learning-rate", type=_rate, default=1e-2, metavar="ETA",
+                   help="learning rate eta (default: 1e-2)")
+    p.add_argument("--steps", type=_positive_int, default=5000, help="steps (default: 5000)")
+    p.add_argument("--seed", type=_non_negative_int, default=0,
+                   help="seed of the sensor noise and the network's initial weights (default: 0)")
+    p.add_argument("--track", default="wavy", metavar="NAME|FILE", help=_TRACK_HELP)
+    p.add_argument("--engine", choices=("kinematic", "dynamic"), default="kinematic",
+                   help="body model (default: kinematic)")
+    p.add_argument("--noise", type=_fraction, default=None, metavar="STD",
+                   help="sensor noise as a fraction of full scale (default: 0.01)")
+    p.add_argument("--out", metavar="DIR", help="write traces (CSV), figures (PNG) and summary.json here")
+    p.add_argument("--json", action="store_true", help="print one JSON object to stdout")
+    p.set_defaults(func=run_sim)
+
+    r = subparsers.add_parser(
+        "reproduce", help="reproduce the paper's simulation study",
+        description="Run the paper's simulation study (reflex vs learning, learning-rate sweep, "
+                    "seeds, every built-in track, transfer) and write figures, results.md and "
+                    "results.json.")
+    r.add_argument("--out", default="results", metavar="DIR", help="output directory (default: results)")
+    r.add_argument("--quick", action="store_true", help="a reduced study for a first look (< 30 s)")
+    r.add_argument("--jobs", type=_positive_int, default=2, metavar="N",
+                   help="worker processes (default: 2)")
+    r.add_argument("--docs-figure", metavar="PNG",
+                   help="also write the trajectory figure here (e.g. docs/sim_trajectory.png)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--json", action="store_true", help="print one JSON object to stdout")
+    r.set_defaults(func=run_reproduce)
+
+
+def _fail(cmd: str, msg: str) -> int:
+    print(f"rtcldl {cmd}: error: {msg}", file=sys.stderr)
+    return 1
+
+
+def run_sim(args: argparse.Namespace) -> int:
+    """Run ``rtcldl sim``; returns the exit code."""
+    from rtcldl.sim.config import SimConfig
+    from rtcldl.sim.metrics import success_step
+    from rtcldl.sim.track import Track, TrackError
+    from rtcldl.sim.trial import make_learner, run_trial
+    from rtcldl.sim.world import World
+
+    t0 = time.perf_counter()
+    try:
+        track = Track.resolve(args.track)
+    except TrackError as exc:
+        return _fail("sim", str(exc))
+    config = SimConfig() if args.noise is None else SimConfig(noise_std=args.noise)
+    raster = track.rasterise(config)
+    record = 1 if args.out else 10
+
+    def one(mode: str):
+        world = World(config, track=track, engine=args.engine, seed=args.seed, raster=raster)
+        learner = make_learner(config.n_predictors, args.learning_rate, args.seed) if mode == "learn" else None
+        res = run_trial(world, learner, args.steps, record_every=record, mode=mode)
+        if mode == "reflex":
+            res.learning_rate = 0.0
+        return res
+
+    reflex = one("reflex")
+    result = one("learn") if args.mode == "learn" else reflex
+    ref_mae = reflex.mean_abs_error
+    succ = success_step(result.error, ref_mae) if ref_mae > 0 else None
+    files: list[str] = []
+    if args.out:
+        from rtcldl.sim.figures import trajectory_figure, trial_figures
+
+        os.makedirs(args.out, exist_ok=True)
+        trace = os.path.join(args.out, "trace.csv")
+        result.write_csv(trace, config.dt)
+        files.append(trace)
+        files += trial_figures(result, raster, args.out, config.dt)
+        if args.mode == "learn":
+            ref_trace = os.path.join(args.out, "reflex_trace.csv")
+            reflex.write_csv(ref_trace, config.dt)
+            files.append(ref_trace)
+            files.append(trajectory_figure(
+                raster, [(f"reflex only (RMS {reflex.rms_error:.3g})", reflex.pose, "tab:red"),
+                         (f"learning, eta = {args.learning_rate:g} (RMS {result.rms_error:.3g})",
+                          result.pose, "tab:blue")],
+                os.path.join(args.out, "trajectory_vs_reflex.png"), title=f"track '{track.name}'"))
+    summary = {
+        "mode": args.mode, "steps": args.steps, "steps_run": result.steps_run,
+        "learning_rate": args.learning_rate if args.mode == "learn" else 0.0,
+        "seed": args.seed, "track": track.name, "engine": args.engine,
+        "rms_error": result.rms_error, "mean_abs_error": result.mean_abs_error,
+        "reflex_rms_error": reflex.rms_error, "reflex_mean_abs_error": ref_mae,
+        "rms_ratio": result.rms_error / reflex.rms_error if reflex.rms_error > 0 else None,
+        "success_step": succ, "lost_line": bool(result.lost_line),
+        "reflex_lost_line": bool(reflex.lost_line), "diverged": bool(result.diverged),
+        "final_weight_distance": (result.weight_distance[-1].tolist()
+                                  if len(result.wd_steps) else None),
+        "files": files, "wall_time_s": time.perf_counter() - t0,
+    }
+    if args.out:
+        with open(os.path.join(args.out, "summary.json"), "w", encoding="utf-8") as fh:
+            json.dump(summary, fh, indent=1)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"track {track.name!r}, {args.engine}, seed {args.seed}: {args.mode}"
+              + (f" at eta = {args.learning_rate:g}" if args.mode == "learn" else "")
+              + f", {result.steps_run}/{args.steps} steps")
+        print(f"  RMS(E) = {result.rms_error:.4g}   mean|E| = {result.mean_abs_error:.4g}"
+              f"   (reflex only: RMS {reflex.rms_error:.4g}, mean|E| {ref_mae:.4g})")
+        if args.mode == "learn":
+            print(f"  RMS ratio to the reflex: {summary['rms_ratio']:.3f}   success step: "
+                  f"{succ if succ is not None else 'never'}")
+        if result.lost_line:
+            print("  the robot LOST THE LINE")
+        if result.diverged:
+            print("  the learner DIVERGED")
+        for f in files:
+            print(f"  wrote {f}")
+        print(f"  {summary['wall_time_s']:.2f} s")
+    return 0
+
+
+def run_reproduce(args: argparse.Namespace) -> int:
+    """Run ``rtcldl reproduce``; returns the exit code."""
+    import shutil
+
+    from rtcldl.sim.figures import study_figures
+    from rtcldl.sim.report import analyse, to_jsonable, write_results
+    from rtcldl.sim.reproduce import full_plan, quick_plan, run_study
+
+    t0 = time.perf_counter()
+    try:
+        os.makedirs(args.out, exist_ok=True)
+    except OSError as exc:
+        return _fail("reproduce", f"cannot create {args.out!r}: {exc}")
+    plan = quick_plan() if args.quick else full_plan()
+    bar = None
+    progress = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=None, desc=f"reproduce ({plan.name})", unit="trial", file=sys.stderr)
+
+        def progress(done: int, total: int) -> None:
+            if bar.total != total:
+                bar.total = total
+            bar.update(done - bar.n)
+    try:
+        study = run_study(plan, jobs=args.jobs, progress=progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    analysis = analyse(study)
+    figures = study_figures(study, analysis, args.out)
+    if args.docs_figure:
+        src = os.path.join(args.out, "fig_tracking.png")
+        os.makedirs(os.path.dirname(os.path.abspath(args.docs_figure)), exist_ok=True)
+        shutil.copyfile(src, args.docs_figure)
+    wall = time.perf_counter() - t0
+    md, js = write_results(study, analysis, args.out, figures, wall)
+    if args.json:
+        print(json.dumps(to_jsonable({
+            "plan": plan.name, "out": args.out, "results_md": md, "results_json": js,
+            "figures": figures, "wall_time_s": wall, "n_trials": len(study["trials"]),
+            "claims": [{"claim": c["claim"], "verdict": c["verdict"], "measured": c["measured"]}
+                       for c in analysis["claims"]]})))
+    else:
+        for c in analysis["claims"]:
+            print(f"[{c['verdict']}] {c['claim']}: {c['measured']}")
+        print(f"wrote {md}, {js} and {len(figures)} figures in {wall:.1f} s")
+    return 0
