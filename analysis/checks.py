@@ -80,7 +80,7 @@ def check_eq1(loops=LOOPS, n: int = N_TICKS, seed: int = 0):
         e_z = spec.zspace().closed_loop_error(d, run.a_p, s_d).y
         dev = float(np.max(np.abs(run.e - e_z)))
         rows.append((spec.label, dev, float(np.max(np.abs(run.e)))))
-        if i == 7:
+        if i == min(7, len(loops) - 1):  # the figure shows one loop
             fig = {"label": spec.label, "e_sim": run.e, "e_z": e_z}
     worst = max(rows, key=lambda r: r[1])
     res = CheckResult(
@@ -110,7 +110,7 @@ def check_T_R_linear(loops=LOOPS, n: int = 400, t0: int = 50, eps: float = 1.0, 
         pred = np.r_[np.zeros(t0), h]
         dev = float(np.max(np.abs(de - pred)))
         rows.append((spec.label, dev))
-        if i == 9:
+        if i == min(9, len(loops) - 1):
             fig = {"label": spec.label, "dE": de, "h": pred, "t0": t0}
     worst = max(rows, key=lambda r: r[1])
     res = CheckResult(
@@ -137,7 +137,7 @@ def check_eq10(loops=LOOPS, n: int = N_TICKS, seed: int = 0):
         printed = float(np.max(np.abs(run.e - forced(loop.q_r, e_o)))) / scale
         corrected = float(np.max(np.abs(run.e - forced(-loop.T_R, e_o)))) / scale
         rows.append((spec, printed, corrected))
-        if i == 8:
+        if i == min(8, len(loops) - 1):
             fig = {"label": spec.label, "e": run.e, "printed": forced(loop.q_r, e_o),
                    "corrected": forced(-loop.T_R, e_o)}
     h0 = [r for r in rows if r[0].gain == 0.0]

@@ -54,7 +54,7 @@ def _g4cos(quick):
 
 def _g5(quick):
     from analysis.learning import check_learning_goal
-    return check_learning_goal(n=4000 if quick else 6000)
+    return check_learning_goal(n=6000)  # the T_R filter needs ~4200 ticks on the integrator loop
 
 
 def _g6(quick):
