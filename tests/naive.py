@@ -322,5 +322,18 @@ def ulp_diff(a, b):
     return np.max(np.abs(a - b) / np.spacing(np.maximum(np.abs(a), np.abs(b)) + 1e-300))
 
 
-__all__ = [n for n in dir() if n.startswith(("naive_", "Naive"))] + [
-    "ACT_NAMES", "CODE_OF", "impulse_duration_above", "ulp_diff", "math"]
+# --- helpers shared by the test modules (not twins) ------------------------------------
+def snapshot(*arrays):
+    """Copies of arrays (or of an object's kernel_args state) to compare after a call."""
+    return [np.array(a, copy=True) for a in arrays]
+
+
+def assert_same(before, after):
+    assert len(before) == len(after)
+    for b, a in zip(before, after):
+        np.testing.assert_array_equal(b, a)
+        assert b.dtype == a.dtype and b.tobytes() == a.tobytes()  # bit for bit (-0.0, NaN payloads)
+
+
+def max_abs(a, b):
+    return float(np.max(np.abs(np.asarray(a, float) - np.asarray(b, float))))
