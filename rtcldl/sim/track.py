@@ -67,7 +67,7 @@ class Raster:
     Attributes
     ----------
     image : ndarray, float32, (rows, cols)
-        Brightness as drawn and blurred (1 = ground, 0 = line centre).
+        Brightness as drawn and blurred (1 = ground, 0 = line before the blur).
     sensed : ndarray, float64, (rows, cols)
         ``image`` convolved with the sensors' Gaussian footprint: one bilinear
         look-up in ``sensed`` equals a footprint-weighted average of ``image``.
@@ -208,20 +208,23 @@ class Track:
         except (OSError, UnicodeDecodeError) as exc:
             raise TrackError(f"cannot read track file {path!r}: {exc}") from None
         rows = []
+        first = True
         for lineno, line in enumerate(lines, 1):
             text = line.strip()
             if not text or text.startswith("#"):
                 continue
             fields = [f.strip() for f in text.split(",")]
             try:
-                if len(fields) != 2:
-                    raise ValueError
-                rows.append((float(fields[0]), float(fields[1])))
+                values = [float(f) for f in fields]
             except ValueError:
-                if not rows and lineno == next(i for i, l in enumerate(lines, 1)
-                                               if l.strip() and not l.strip().startswith("#")):
-                    continue  # header
-                raise TrackError(f"{path}:{lineno}: expected 'x,y' (two numbers), got {text!r}") from None
+                values = None
+            if values is None and first:
+                first = False
+                continue  # a header such as "x,y"
+            first = False
+            if values is None or len(values) != 2:
+                raise TrackError(f"{path}:{lineno}: expected 'x,y' (two numbers), got {text!r}")
+            rows.append((values[0], values[1]))
         if not rows:
             raise TrackError(f"{path}: no 'x,y' rows found")
         try:
@@ -266,14 +269,22 @@ class Track:
         return k
 
     def distance(self, xy: "np.typing.ArrayLike") -> np.ndarray:
-        """Distance (cm) from each point ``xy`` (shape (..., 2)) to the nearest centreline vertex."""
+        """Distance (cm) from each point ``xy`` (shape (..., 2)) to the centreline polyline."""
         q = np.asarray(xy, dtype=np.float64)
+        if q.shape[-1:] != (2,):
+            raise ValueError(f"xy must have shape (..., 2), got {q.shape}")
         flat = q.reshape(-1, 2)
+        a = self.points
+        b = np.roll(a, -1, axis=0) if self.closed else a[1:]
+        a = a[: len(b)]
+        d = b - a
+        dd = np.maximum((d * d).sum(axis=1), 1e-300)
         out = np.empty(len(flat))
-        for i0 in range(0, len(flat), 256):  # chunks bound the memory
-            blk = flat[i0:i0 + 256]
-            d2 = ((blk[:, None, :] - self.points[None, :, :]) ** 2).sum(-1)
-            out[i0:i0 + 256] = np.sqrt(d2.min(axis=1))
+        for i0 in range(0, len(flat), 128):  # chunks bound the memory
+            blk = flat[i0:i0 + 128, None, :]
+            t = np.clip(((blk - a) * d).sum(-1) / dd, 0.0, 1.0)
+            near = a + t[..., None] * d
+            out[i0:i0 + 128] = np.sqrt(((blk - near) ** 2).sum(-1).min(axis=1))
         return out.reshape(q.shape[:-1])
 
     def rasterise(self, config: "SimConfig") -> Raster:
