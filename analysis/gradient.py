@@ -139,7 +139,7 @@ def update_direction(spec: LoopSpec, d: np.ndarray, error_filter=None, eta: floa
 
 
 def cosine_sweep(n: int = 1000, seed: int = 0, delays=(1, 2, 3, 4),
-                 fractions=(0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 0.97), bank: str = "resonator"):
+                 fractions=(0.0, 0.1, 0.25, 0.5, 0.75, 0.85, 0.9, 0.95, 0.97), bank: str = "resonator"):
     """Cosine between the learner's update and the true descent direction -dJ/dw.
 
     For both Q_R families, loop delays ``delays`` and P gains at ``fractions``
@@ -160,6 +160,9 @@ def cosine_sweep(n: int = 1000, seed: int = 0, delays=(1, 2, 3, 4),
                 e = run_loop(spec, d).e  # w = 0: A_P = 0
                 descent = -zspace_gradient(spec, e, g)
                 row = {"family": family, "delay": dl, "fraction": r, "gain": spec.gain, "bank": bank}
+                # Eq. 15 with T_R = +1 substituted literally: descent would be dw ~ -E x Lambda.
+                lit = -(e @ g)
+                row["literal T_R=+1"] = float(np.dot(lit, descent) / (np.linalg.norm(lit) * np.linalg.norm(descent)))
                 loop = spec.zspace()
                 # H_R = 0 on the integrator: T_R = -Q_R keeps the pole at 1, no stable filter exists.
                 filt = design_error_filter(loop).sos if loop.stability().stable else None
@@ -201,7 +204,10 @@ def _descent(bank: str, rows) -> list[CheckResult]:
                   f"{min(r['delay'] for r in rows)}-{max(r['delay'] for r in rows)}, H_R 0-97% of the "
                   f"stability limit), linear net over the {what}, w = 0, lag=1; "
                   f"median {np.median(cos):.3f}, cos > 0 at {int(np.sum(cos > 0))}/{cos.size}; "
-                  + (f"not a descent direction at: {where}{more}" if bad else "descent everywhere")),
+                  + (f"not a descent direction at: {where}{more}" if bad else "descent everywhere")
+                  + (f"; for comparison, T_R = +1 substituted literally into eq. 15 (dw ~ -E x Lambda) has "
+                     f"median cosine {np.median([r['literal T_R=+1'] for r in rows]):.3f}"
+                     if name == "T_R=1" else "")),
         ))
     return out
 

@@ -68,7 +68,8 @@ def check_learning_goal(n: int = 6000, seed: int = 0, loops=GOAL_LOOPS, eta: flo
         res.key, res.passed = key, None
         res.name += ", Q_R delay 2 > lag (reported)"
         out.append(res)
-    return out, {"curves": curves}
+    steps = curves.pop("steps", {})
+    return out, {"curves": curves, "steps": steps}
 
 
 def _goal(d, rule, loops, eta, seed, curves) -> CheckResult:
@@ -94,6 +95,7 @@ def _goal(d, rule, loops, eta, seed, curves) -> CheckResult:
         notes.append(f"{spec.label}: step {step if step is not None else 'never'}, "
                      f"RMS E {rel_e:.2g}, RMS E_o {rel_o:.2g}")
         curves[(rule, spec.label)] = moving_rms(run.e) / rms_ref
+        curves.setdefault("steps", {})[(rule, spec.label)] = step
     return CheckResult(
         name=f"5 learning goal, {rule}",
         equation="E -> 0 and A_P -> A_P^d",

@@ -197,6 +197,11 @@ def check_linefollower_learning(tracks=("wavy", "oval", "twisty"), seeds=(0, 1, 
         ))
     (r1, s1, m1), (r2, s2, m2) = summary["T_R=1"], summary["T_R filter"]
     winner = "T_R = 1" if r1 < r2 else "the T_R filter"
-    out[1].note += (f". Comparison: lower mean RMS with {winner} ({r1:.4g} vs {r2:.4g}); successes {s1} vs {s2}; "
+    # Paired by (track, seed): same world, same initial weights, only the error filter differs.
+    diff = np.array([b["rms"] - a["rms"] for a, b in zip(res["T_R=1"], res["T_R filter"])])
+    wins = int(np.sum(diff < 0))
+    out[1].note += (f". Comparison: lower mean RMS with {winner} ({r1:.4g} vs {r2:.4g}, paired difference "
+                    f"filter - T_R=1 = {diff.mean():+.2g} +- {diff.std(ddof=1) if diff.size > 1 else 0.0:.2g} "
+                    f"(mean +- sd), filter lower in {wins}/{diff.size} pairs); successes {s1} vs {s2}; "
                     f"median success step {m1} vs {m2} (T_R = 1 vs filter)")
     return out, {"trials": res}
