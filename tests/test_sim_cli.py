@@ -1,0 +1,115 @@
+"""``rtcldl sim`` and ``rtcldl reproduce``: JSON schema, outputs, clean failures."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from rtcldl.cli import main
+
+SIM_KEYS = {"mode": str, "steps": int, "learning_rate": float, "seed": int, "track": str,
+            "rms_error": float, "mean_abs_error": float, "reflex_mean_abs_error": float,
+            "lost_line": bool, "wall_time_s": float}
+
+
+def _json(capsys, argv):
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    lines = [l for l in out.splitlines() if l.strip()]
+    assert len(lines) == 1, out  # one JSON object, nothing else on stdout
+    return json.loads(lines[0])
+
+
+def test_sim_json_schema_learn(capsys):
+    d = _json(capsys, ["sim", "--mode", "learn", "--steps", "1200", "--seed", "3", "--json"])
+    for k, t in SIM_KEYS.items():
+        assert isinstance(d[k], t), k
+    assert "success_step" in d and (d["success_step"] is None or isinstance(d["success_step"], int))
+    assert d["mode"] == "learn" and d["steps"] == 1200 and d["seed"] == 3 and d["track"] == "wavy"
+    assert d["learning_rate"] == 0.01
+    assert d["rms_error"] < d["reflex_rms_error"]
+    assert d["lost_line"] is False
+
+
+def test_sim_json_reflex_mode_and_dynamic_engine(capsys):
+    d = _json(capsys, ["sim", "--mode", "reflex", "--steps", "400", "--engine", "dynamic",
+                       "--track", "oval", "--json"])
+    assert d["mode"] == "reflex" and d["learning_rate"] == 0.0 and d["track"] == "oval"
+    assert d["mean_abs_error"] == pytest.approx(d["reflex_mean_abs_error"])
+    assert d["success_step"] is None
+
+
+def test_sim_out_writes_traces_and_figures(tmp_path, capsys):
+    out = tmp_path / "run"
+    d = _json(capsys, ["sim", "--steps", "300", "--out", str(out), "--json"])
+    names = {os.path.basename(f) for f in d["files"]}
+    assert {"trace.csv", "reflex_trace.csv", "trajectory.png", "error.png",
+            "trajectory_vs_reflex.png"} <= names
+    for f in d["files"]:
+        assert os.path.getsize(f) > 0
+    header = open(out / "trace.csv").readline().strip().split(",")
+    assert header[:9] == ["step", "t_s", "x_cm", "y_cm", "heading_rad", "E", "A_P", "v_left", "v_right"]
+    assert json.load(open(out / "summary.json"))["steps"] == 300
+
+
+def test_sim_csv_track(tmp_path, capsys):
+    import math
+
+    p = tmp_path / "loop.csv"
+    p.write_text("x,y\n" + "\n".join(f"{90 * math.cos(a / 50 * 2 * math.pi):.3f},"
+                                     f"{60 * math.sin(a / 50 * 2 * math.pi):.3f}" for a in range(50)))
+    d = _json(capsys, ["sim", "--mode", "reflex", "--steps", "500", "--track", str(p), "--json"])
+    assert d["track"] == "loop" and not d["lost_line"]
+
+
+@pytest.mark.parametrize("content", ["0,0\n1,1\n", "x,y\n0,0\nabc,1\n", "0,0\n100,0\n0,100\n100,100\n"])
+def test_bad_track_file_fails_cleanly(tmp_path, content):
+    p = tmp_path / "bad.csv"
+    p.write_text(content)
+    proc = subprocess.run([sys.executable, "-m", "rtcldl.cli", "sim", "--track", str(p), "--json"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    assert proc.stdout == ""
+    assert "rtcldl sim: error:" in proc.stderr and "bad.csv" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_unknown_track_name_fails_cleanly(capsys):
+    assert main(["sim", "--track", "no-such-track"]) == 1
+    err = capsys.readouterr().err
+    assert "neither a built-in track" in err
+
+
+def test_bad_numbers_are_usage_errors(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["sim", "--steps", "0"])
+    assert exc.value.code == 2
+    with pytest.raises(SystemExit):
+        main(["sim", "--learning-rate", "nan"])
+
+
+def test_reproduce_quick_end_to_end(tmp_path):
+    """The README's main job: figures, results.md and results.json with a verdict per claim."""
+    out = tmp_path / "results"
+    proc = subprocess.run([sys.executable, "-m", "rtcldl.cli", "reproduce", "--quick", "--out",
+                           str(out), "--json", "--docs-figure", str(tmp_path / "docs" / "fig.png")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    d = json.loads(proc.stdout)
+    assert d["plan"] == "quick" and d["n_trials"] > 20
+    for name in ("fig_sim.png", "fig_box.png", "fig_tracking.png", "fig_tracks.png",
+                 "results.md", "results.json"):
+        assert (out / name).stat().st_size > 0, name
+    assert (tmp_path / "docs" / "fig.png").stat().st_size > 0
+    res = json.load(open(out / "results.json"))
+    verdicts = {c["verdict"] for c in res["claims"]}
+    assert verdicts <= {"reproduced", "not reproduced", "differs", "partly: in the learnt change"}
+    assert len(res["claims"]) >= 8
+    md = (out / "results.md").read_text()
+    assert "| # | claim | paper | measured | verdict |" in md
+    assert "trial" in proc.stderr  # the tqdm progress bar went to stderr
+    # the learning trials of the quick plan learn; reflex trials never "succeed"
+    trials = res["trials"]
+    assert all(t["success_step"] is None for t in trials if t["mode"] == "reflex")
+    assert any(t["success_step"] is not None for t in trials if t["mode"] == "learn")
