@@ -8,6 +8,7 @@ biquads per channel, ``delay_bank_step`` for a tapped delay line) and a
 """
 from __future__ import annotations
 
+from ._finite import all_finite
 from ._jit import kernel
 from ._views import view1d, view2d
 from .layout import (
@@ -73,10 +74,7 @@ def bank_check(layout, x) -> int:
     """Return a status code for input ``x``: ``OK``, wrong length, or non-finite."""
     if x.shape[0] != layout[BANK_NCH]:
         return ERR_X_SHAPE
-    poison = 0.0
-    for i in range(x.shape[0]):
-        poison += x[i] * 0.0  # NaN iff some entry is NaN or inf
-    if poison != 0.0:
+    if not all_finite(x):
         return ERR_X_NONFINITE
     return OK
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+from ._finite import all_finite, isfinite
 from ._jit import kernel
 from ._views import view1d, view2d
 from .filterbank import _bank_advance, _bank_views, bank_check
@@ -128,10 +129,8 @@ def learner_check(state, layout, x, e) -> int:
         return st
     if e.shape[0] != 1 and e.shape[0] != layout[LRN_NOUT]:
         return ERR_E_SHAPE
-    for k in range(e.shape[0]):
-        v = e[k]
-        if v - v != 0.0:
-            return ERR_E_NONFINITE
+    if not all_finite(e):
+        return ERR_E_NONFINITE
     return OK
 
 
@@ -179,7 +178,7 @@ def learner_tick(state, layout, x, error: float) -> float:
     update diverged (``learner_status`` holds ``ERR_DIVERGED + layer``).
     """
     # Validate before the scratch slot is written: a refused call writes nothing.
-    if error - error != 0.0:
+    if not isfinite(error):
         return math.nan
     bs, bl, ns, nl = _parts(state, layout)
     if bank_check(bl, x) != OK:
@@ -215,7 +214,7 @@ def learner_run(state, layout, P, E, out) -> int:
     """
     for t in range(P.shape[0]):
         a = _checked_tick(state, layout, P[t], E[t])
-        if a - a != 0.0:
+        if not isfinite(a):
             return t
         out[t] = a
     return P.shape[0]

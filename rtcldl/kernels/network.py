@@ -6,6 +6,7 @@ that would produce a non-finite weight is detected before it is applied.
 """
 from __future__ import annotations
 
+from ._finite import absmax, all_finite, isfinite
 from ._jit import kernel
 from ._views import view1d, view2d
 from .dense import (
@@ -102,15 +103,6 @@ def network_error(state, layout):
 
 
 @kernel
-def _finite(v) -> bool:
-    """True if no entry is NaN or inf (branch-free, so it vectorises)."""
-    poison = 0.0
-    for i in range(v.shape[0]):
-        poison += v[i] * 0.0  # 0 for finite entries, NaN otherwise
-    return poison == 0.0
-
-
-@kernel
 def _forward(state, layout, u) -> int:
     """``network_forward`` without the input check (``u`` has the right length)."""
     inp = _input(state, layout, 0)
@@ -122,7 +114,7 @@ def _forward(state, layout, u) -> int:
         dense_forward(W, b, layout[r + LAY_BIAS] != 0, par[PAR_GAIN], layout[r + LAY_ACT],
                       _input(state, layout, l), s, y)
     state[NS_HAS_FORWARD] = 1.0
-    if not _finite(_output(state, layout)):
+    if not all_finite(_output(state, layout)):
         return ERR_OUTPUT_NONFINITE
     return OK
 
@@ -136,7 +128,7 @@ def network_forward(state, layout, u) -> int:
     """
     if u.shape[0] != layout[NET_NIN]:
         return ERR_X_SHAPE
-    if not _finite(u):
+    if not all_finite(u):
         return ERR_X_NONFINITE
     return _forward(state, layout, u)
 
@@ -151,7 +143,7 @@ def network_propagate(state, layout) -> int:
     if state[NS_HAS_FORWARD] == 0.0:
         return ERR_NO_FORWARD
     e = _error(state, layout)
-    if not _finite(e):
+    if not all_finite(e):
         return ERR_E_NONFINITE
     e_global = 0.0
     for k in range(e.shape[0]):
@@ -174,28 +166,14 @@ def network_propagate(state, layout) -> int:
 
 
 @kernel
-def _absmax(v) -> float:
-    """``max |v|``, or NaN if any entry is NaN or inf (branch-free, so it vectorises)."""
-    m = 0.0
-    poison = 0.0
-    for i in range(v.shape[0]):
-        a = abs(v[i])
-        m = max(m, a)
-        poison += a * 0.0  # NaN iff some entry is NaN or inf
-    return m + poison
-
-
-@kernel
 def _update_is_finite(W, b, x, d, eta, eta_b) -> bool:
     n, m = W.shape
     for j in range(n):
         c = eta * d[j]
         for i in range(m):
-            w = W[j, i] + c * x[i]
-            if w - w != 0.0:
+            if not isfinite(W[j, i] + c * x[i]):
                 return False
-        v = b[j] + eta_b * d[j]
-        if v - v != 0.0:
+        if not isfinite(b[j] + eta_b * d[j]):
             return False
     return True
 
@@ -203,7 +181,9 @@ def _update_is_finite(W, b, x, d, eta, eta_b) -> bool:
 @kernel
 def _step_bound(par, x, d) -> float:
     """Upper bound of ``max |change|`` of any weight or bias of a layer this update."""
-    return (abs(par[PAR_ETA]) + abs(par[PAR_ETA_B])) * _absmax(d) * max(_absmax(x), 1.0)
+    ax = absmax(x)
+    ax = 1.0 if ax <= 1.0 else ax  # written so that a NaN survives (max() may drop it)
+    return (abs(par[PAR_ETA]) + abs(par[PAR_ETA_B])) * absmax(d) * ax
 
 
 @kernel
@@ -220,9 +200,10 @@ def _layer_update_safe(W, b, x, d, par) -> bool:
         return False
     if par[PAR_WBOUND] + step <= _SAFE:
         return True
-    wmax = _absmax(b)
+    wmax = absmax(b)
     for j in range(W.shape[0]):
-        wmax = max(wmax, _absmax(W[j]))
+        wj = absmax(W[j])
+        wmax = wj if not wj <= wmax else wmax
     par[PAR_WBOUND] = wmax
     if wmax + step <= _SAFE:
         return True
@@ -272,7 +253,7 @@ def network_learn(state, layout, e) -> int:
     n_out = layout[NET_NOUT]
     if e.shape[0] != 1 and e.shape[0] != n_out:
         return ERR_E_SHAPE
-    if not _finite(e):
+    if not all_finite(e):
         return ERR_E_NONFINITE
     if state[NS_HAS_FORWARD] == 0.0:
         return ERR_NO_FORWARD
