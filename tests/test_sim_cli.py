@@ -104,7 +104,7 @@ def test_reproduce_quick_end_to_end(tmp_path):
     assert (tmp_path / "docs" / "fig.png").stat().st_size > 0
     res = json.load(open(out / "results.json"))
     verdicts = {c["verdict"] for c in res["claims"]}
-    assert verdicts <= {"reproduced", "not reproduced", "differs", "partly: in the learnt change"}
+    assert verdicts <= {"reproduced", "not reproduced", "differs", "partly: in the network's gain"}
     assert len(res["claims"]) >= 8
     md = (out / "results.md").read_text()
     assert "| # | claim | paper | measured | verdict |" in md

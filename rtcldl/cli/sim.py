@@ -82,7 +82,7 @@ def register(subparsers: Any) -> None:
     r.add_argument("--jobs", type=_positive_int, default=2, metavar="N",
                    help="worker processes (default: 2)")
     r.add_argument("--docs-figure", metavar="PNG",
-                   help="also write the trajectory figure here (e.g. docs/sim_trajectory.png)")
+                   help="also write the overview figure (trajectories and E) here, e.g. docs/sim_trajectory.png")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print one JSON object to stdout")
     r.set_defaults(func=run_reproduce)
@@ -130,7 +130,7 @@ def run_sim(args: argparse.Namespace) -> int:
         trace = os.path.join(args.out, "trace.csv")
         result.write_csv(trace, config.dt)
         files.append(trace)
-        files += trial_figures(result, raster, args.out, config.dt)
+        files += trial_figures(result, raster, args.out, config.dt, track=track)
         if args.mode == "learn":
             ref_trace = os.path.join(args.out, "reflex_trace.csv")
             reflex.write_csv(ref_trace, config.dt)
@@ -139,7 +139,8 @@ def run_sim(args: argparse.Namespace) -> int:
                 raster, [(f"reflex only (RMS {reflex.rms_error:.3g})", reflex.pose, "tab:red"),
                          (f"learning, eta = {args.learning_rate:g} (RMS {result.rms_error:.3g})",
                           result.pose, "tab:blue")],
-                os.path.join(args.out, "trajectory_vs_reflex.png"), title=f"track '{track.name}'"))
+                os.path.join(args.out, "trajectory_vs_reflex.png"), title=f"track '{track.name}'",
+                track=track))
     summary = {
         "mode": args.mode, "steps": args.steps, "steps_run": result.steps_run,
         "learning_rate": args.learning_rate if args.mode == "learn" else 0.0,
@@ -210,7 +211,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
     analysis = analyse(study)
     figures = study_figures(study, analysis, args.out)
     if args.docs_figure:
-        src = os.path.join(args.out, "fig_tracking.png")
+        src = os.path.join(args.out, "fig_overview.png")
         os.makedirs(os.path.dirname(os.path.abspath(args.docs_figure)), exist_ok=True)
         shutil.copyfile(src, args.docs_figure)
     wall = time.perf_counter() - t0

@@ -161,7 +161,11 @@ def analyse(study: dict[str, Any]) -> dict[str, Any]:
     claims.append({
         "claim": "Every learning trial with eta >= 1e-3 reaches success; no reflex-only trial does",
         "paper": "(issue requirement; success as defined in DESIGN.md §4)",
-        "measured": f"{n_hi_ok}/{len(hi)} learning trials succeed; {n_ref_succ}/{len(refl)} reflex trials meet the condition",
+        "measured": (f"{n_hi_ok}/{len(hi)} learning trials succeed; {n_ref_succ}/{len(refl)} reflex trials "
+                     "meet the condition" + "".join(
+                         f"; no success: {t['track']} eta = {t['eta']:g} seed {t['world_seed']} "
+                         f"(RMS ratio {t['rms'] / t['reflex_rms']:.3g})"
+                         for t in hi if t["success_step"] is None and t["reflex_rms"])),
         "verdict": REPRODUCED if (n_hi_ok == len(hi) and n_ref_succ == 0) else NOT_REPRODUCED,
         "note": "sweep eta >= 1e-3 and the other tracks' eta = 1e-2 trials",
     })
@@ -197,18 +201,30 @@ def analyse(study: dict[str, Any]) -> dict[str, Any]:
         dprof = np.mean([predictor_weight_profile(t["w0"] - t["w0_init"], nP, K) for t in w_trials], axis=0)
         rho_w, p_w = stats.spearmanr(lat, prof)
         rho_d, p_d = stats.spearmanr(lat, dprof)
+        gains = np.array([np.asarray(t["input_gain"]).reshape(nP, K).sum(axis=1) for t in w_trials])
+        gprof = np.abs(gains).mean(axis=0)
+        rho_g, p_g = stats.spearmanr(lat, gprof)
+        positive = float(np.mean(gains > 0))
         weights_info = {"lateral_cm": lat.tolist(), "mean_abs_w0": prof.tolist(),
                         "mean_abs_dw0": dprof.tolist(), "rho_w0": float(rho_w), "p_w0": float(p_w),
-                        "rho_dw0": float(rho_d), "p_dw0": float(p_d)}
+                        "rho_dw0": float(rho_d), "p_dw0": float(p_d),
+                        "predictor_gain": gains.mean(axis=0).tolist(), "rho_gain": float(rho_g),
+                        "p_gain": float(p_g), "fraction_gain_positive": positive}
         summary["first_layer"] = weights_info
         claims.append({
             "claim": "The outer predictors get the larger first-layer weights",
             "paper": "higher weights for outer predictors, smaller for inner (Fig. sim C)",
             "measured": (f"Spearman rho(lateral offset, mean |W0|) = {_fmt(rho_w)} (p = {_fmt(p_w, 2)}); "
-                         f"of the learnt change |W0 - W0_init|: rho = {_fmt(rho_d)} (p = {_fmt(p_d, 2)})"),
+                         f"of the learnt change |W0 - W0_init|: rho = {_fmt(rho_d)} (p = {_fmt(p_d, 2)}); "
+                         f"of the network's gain dA_P/dP_i: rho = {_fmt(rho_g)} (p = {_fmt(p_g, 2)}), "
+                         f"{100 * positive:.0f} % of the gains positive (steer towards the line)"),
             "verdict": REPRODUCED if (rho_w > 0 and p_w < 0.05) else (
-                "partly: in the learnt change" if (rho_d > 0 and p_d < 0.05) else NOT_REPRODUCED),
-            "note": "per predictor: mean |w| over its 5 filters and the 12 first-layer neurons, averaged over repeats",
+                "partly: in the network's gain" if (rho_g > 0 and p_g < 0.05) else NOT_REPRODUCED),
+            "note": ("per predictor: mean |w| over its 5 filters and the 12 first-layer neurons, "
+                     "averaged over repeats; the gain dA_P/dP_i = sum over filters of W2 W1 W0 "
+                     "(the linearised network at u = 0). The hidden layers move little from their "
+                     "random U[-1, 1] init (see the weight-distance row), so |W0| stays mostly the "
+                     "init; what the network learnt about each predictor shows in its gain."),
         })
     # weight distance per layer
     wd_final = [t["wd"][-1] for t in learn_main if "wd" in t and len(t["wd"])]

@@ -173,6 +173,11 @@ def _run_spec(job: tuple[dict[str, Any], SimConfig, LearnerConfig]) -> dict[str,
     if "w0" in keep and learner is not None:
         out["w0"] = res.first_layer
         out["w0_init"] = learner.network.initial_weights[0]
+        # the network's small-signal gain from each input to A_P (tanh' = 1 at u = 0)
+        gain = np.eye(1)
+        for w in reversed(learner.network.weights):
+            gain = gain @ w
+        out["input_gain"] = gain[0]
     # the success test needs the whole |E| trace; keep its moving average's verdict inputs small
     out["abs_error_trace"] = np.abs(res.error).astype(np.float32)
     out["wall_s"] = time.perf_counter() - t0
