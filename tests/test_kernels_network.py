@@ -21,7 +21,7 @@ from rtcldl import kernels as K
 from rtcldl.kernels import layout as L
 
 JIT = not numba.config.DISABLE_JIT
-TICKS = 500 if JIT else 120   # the interpreted kernels are ~1000x slower; same code paths
+TICKS = 500
 TOL = 1e-12
 
 CONFIGS = [

@@ -1,0 +1,331 @@
+"""The fused learner kernels (``learner_tick``, ``learner_tick_vec``, ``learner_run``) vs the
+NumPy twin ``NaiveLearner``; status codes; calls from a user's njit; no allocation per tick.
+
+Tolerance: 1e-12 absolute on every action and weight over 500 random ticks (fastmath
+may reassociate the dot products; observed differences are ~1e-14 for O(1) actions).
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import pytest
+from numba import njit
+
+import rtcldl
+from naive import assert_same, max_abs, naive_learner_from, snapshot
+from rtcldl import kernels as K
+from rtcldl.kernels import layout as L
+
+JIT = not numba.config.DISABLE_JIT
+TICKS = 500
+TOL = 1e-12
+EF_BA = ([0.5, 0.3], [1.0, -0.4])
+EF_SOS = np.array([[0.2, 0.1, 0.0, 1.0, -0.5, 0.1], [1.0, -0.3, 0.2, 1.0, 0.2, 0.3]])
+EF_DELAY = ([0.0, 1.0], [1.0])     # a pure one-tick delay
+
+
+def make_learner(m=3, K_=4, sizes=(6, 4, 2), act="tanh", bias=False, prop="backprop",
+                 ef=None, lag=1, kind="iir", gains=None, seed=0, eta=0.02, c=None):
+    if kind == "iir":
+        bank = rtcldl.FilterBank(m, K_, 3, 10)
+    else:
+        bank = rtcldl.FilterBank.delay_line(m, K_)
+    net = rtcldl.Network(bank.n_outputs, list(sizes), activation=act, learning_rate=eta,
+                         seed=seed, init="uniform_symmetric", init_scale=1.0, bias=bias,
+                         bias_learning_rate=0.01, input_gains=gains, propagation=prop)
+    if bias:
+        rng = np.random.default_rng(seed + 7)
+        net.set_biases([rng.normal(size=n) * 0.3 for n in sizes])
+    if c is None:
+        c = np.random.default_rng(seed + 1).normal(size=sizes[-1])
+    return rtcldl.ClosedLoopLearner(bank, net, output_weights=c, error_filter=ef, lag=lag)
+
+
+CASES = [
+    # kwargs for make_learner, vector error
+    (dict(), False),
+    (dict(lag=0), False),
+    (dict(ef=EF_BA), True),
+    (dict(ef=EF_BA, lag=0), False),
+    (dict(ef=EF_SOS, lag=0, prop="local"), True),
+    (dict(ef=EF_DELAY, kind="delay", act="sigmoid_centered"), True),
+    (dict(kind="delay", K_=3, act="relu", bias=True, lag=0), True),
+    (dict(sizes=(5, 1), act="linear", gains=[0.5, 1.0], eta=0.002, ef=EF_SOS), False),
+    (dict(sizes=(3,), act="sigmoid_centered", prop="local", bias=True, lag=0), True),
+    (dict(m=8, K_=5, sizes=(12, 6, 1), act="tanh", gains=[0.01, 1, 1]), False),
+    (dict(m=6, K_=5, sizes=(11, 11, 11, 3), bias=True, prop="local", ef=EF_BA, lag=1), True),
+]
+
+
+def _ids(c):
+    kw, vec = c
+    return "-".join(f"{k}={'y' if k == 'ef' else v}" for k, v in kw.items()) + f"-vec{int(vec)}"
+
+
+@pytest.mark.parametrize("case", CASES, ids=[_ids(c) for c in CASES])
+def test_learner_tick_500_ticks_vs_naive(case):
+    kw, vec = case
+    lrn = make_learner(**kw)
+    nv = naive_learner_from(lrn)
+    state, layout = lrn.kernel_args
+    n_out = lrn.network.n_outputs
+    m = lrn.filterbank.n_channels
+    rng = np.random.default_rng(123)
+    worst_a = worst_w = 0.0
+    for t in range(TICKS):
+        p = rng.normal(size=m)
+        if t == TICKS // 2:       # freeze for a stretch: the forward pass and filters still run
+            state[layout[L.LRN_OFF_FLAGS] + L.FLAG_LEARNING] = 0.0
+            nv.learning = False
+        if t == TICKS // 2 + 20:
+            state[layout[L.LRN_OFF_FLAGS] + L.FLAG_LEARNING] = 1.0
+            nv.learning = True
+        if vec:
+            e = rng.normal(size=n_out) * 0.3
+            a = K.learner_tick_vec(state, layout, p, e)
+        else:
+            e = float(rng.normal()) * 0.3
+            a = K.learner_tick(state, layout, p, e)
+        an = nv.tick(p, e)
+        worst_a = max(worst_a, abs(a - an))
+        assert math.isfinite(a)
+        if t % 50 == 0 or t == TICKS - 1:
+            for W, Wn in zip(lrn.network.weights, nv.net.W):
+                worst_w = max(worst_w, max_abs(W, Wn))
+            if nv.sos is not None:
+                ez = state[layout[L.LRN_OFF_EFSTATE]:layout[L.LRN_OFF_FLAGS]]
+                worst_w = max(worst_w, max_abs(ez, nv.ez.ravel()))
+            assert max_abs(lrn.filterbank.output, nv.bank.out) <= TOL
+        assert worst_a <= TOL and worst_w <= TOL, (t, worst_a, worst_w)
+    assert lrn.ticks == TICKS
+    assert lrn.network.updates == nv.net.updates
+    assert max(np.max(np.abs(w - w0)) for w, w0 in
+               zip(lrn.network.weights, lrn.network.initial_weights)) > 1e-4
+
+
+@pytest.mark.parametrize("lag", [0, 1])
+@pytest.mark.parametrize("vec", [False, True])
+def test_learner_run_equals_repeated_ticks_bit_for_bit(lag, vec):
+    T = 300 if JIT else 80
+    a = make_learner(lag=lag, ef=EF_BA, seed=4)
+    b = make_learner(lag=lag, ef=EF_BA, seed=4)
+    rng = np.random.default_rng(8)
+    P = rng.normal(size=(T, 3))
+    E = rng.normal(size=(T, 2 if vec else 1)) * 0.4
+    out = np.full(T, np.nan)
+    assert K.learner_run(*a.kernel_args, P, E, out) == T
+    sb, lb = b.kernel_args
+    out2 = np.array([K.learner_tick_vec(sb, lb, P[t], E[t]) if vec else
+                     K.learner_tick(sb, lb, P[t], float(E[t, 0])) for t in range(T)])
+    assert out.tobytes() == out2.tobytes()
+    # the whole state, except learner_tick's one-slot scratch copy of the scalar error
+    keep = np.ones(sb.size, bool)
+    keep[lb[L.LRN_OFF_FLAGS] + L.FLAG_ESCRATCH] = False
+    assert a.kernel_args[0][keep].tobytes() == sb[keep].tobytes()
+    nv = naive_learner_from(make_learner(lag=lag, ef=EF_BA, seed=4))
+    assert max_abs(nv.run(P, E), out) <= TOL
+
+
+def test_lag_timing_on_the_first_ticks():
+    """lag=1: the first tick only runs the forward pass; lag=0 learns on the first tick."""
+    for lag, updates_after_1 in ((1, 0), (0, 1)):
+        lrn = make_learner(lag=lag)
+        s, lay = lrn.kernel_args
+        K.learner_tick(s, lay, np.ones(3), 0.5)
+        assert lrn.network.updates == updates_after_1
+        K.learner_tick(s, lay, np.ones(3), 0.5)
+        assert lrn.network.updates == updates_after_1 + 1
+    # lag=1 learns E_t against the activations of tick t-1
+    lrn = make_learner(lag=1, sizes=(3, 1))
+    s, lay = lrn.kernel_args
+    K.learner_tick(s, lay, np.array([1.0, 2.0, 3.0]), 0.0)
+    y_prev = lrn.network.layer_outputs
+    u_prev = lrn.filterbank.output
+    W0 = lrn.network.weights
+    K.learner_tick(s, lay, np.array([-5.0, 0.0, 5.0]), 0.25)
+    d_out = 0.25 * (1 - y_prev[1] ** 2)
+    np.testing.assert_allclose(lrn.network.weights[1] - W0[1], 0.02 * np.outer(d_out, y_prev[0]),
+                               rtol=1e-12, atol=1e-16)
+    d_hid = (1 - y_prev[0] ** 2) * (W0[1].T @ d_out)
+    np.testing.assert_allclose(lrn.network.weights[0] - W0[0], 0.02 * np.outer(d_hid, u_prev),
+                               rtol=1e-12, atol=1e-16)
+
+
+# --- status codes ------------------------------------------------------------------------------
+def test_refused_ticks_write_nothing():
+    lrn = make_learner(ef=EF_BA, lag=1)
+    s, lay = lrn.kernel_args
+    for t in range(3):
+        K.learner_tick(s, lay, np.ones(3) * t, 0.1)
+    before = snapshot(s)
+    bad = [
+        (lambda: K.learner_tick(s, lay, np.ones(3), math.nan), (np.ones(3), [math.nan]),
+         L.ERR_E_NONFINITE),
+        (lambda: K.learner_tick(s, lay, np.ones(3), math.inf), (np.ones(3), [math.inf]),
+         L.ERR_E_NONFINITE),
+        (lambda: K.learner_tick(s, lay, np.ones(4), 0.1), (np.ones(4), [0.1]), L.ERR_X_SHAPE),
+        (lambda: K.learner_tick(s, lay, np.array([1.0, np.nan, 0]), 0.1),
+         (np.array([1.0, np.nan, 0]), [0.1]), L.ERR_X_NONFINITE),
+        (lambda: K.learner_tick_vec(s, lay, np.ones(3), np.ones(3)), (np.ones(3), np.ones(3)),
+         L.ERR_E_SHAPE),
+        (lambda: K.learner_tick_vec(s, lay, np.ones(3), np.array([0.0, -np.inf])),
+         (np.ones(3), [0.0, -np.inf]), L.ERR_E_NONFINITE),
+        (lambda: K.learner_tick_vec(s, lay, np.ones(2), np.ones(2)), (np.ones(2), np.ones(2)),
+         L.ERR_X_SHAPE),
+    ]
+    for call, (x, e), code in bad:
+        assert math.isnan(call())
+        assert K.learner_check(s, lay, x, np.asarray(e, float)) == code
+        assert_same(before, snapshot(s))
+        assert K.learner_status(s, lay) == L.OK
+    P = np.ones((4, 3))
+    P[2, 1] = np.inf
+    out = np.zeros(4)
+    assert K.learner_run(s, lay, P, np.zeros((4, 1)), out) == 2
+    assert lrn.ticks == 5
+
+
+def test_divergence_status_and_error_filter_not_committed():
+    lrn = make_learner(ef=EF_BA, lag=1, act="linear", sizes=(2, 1), eta=0.5)
+    s, lay = lrn.kernel_args
+    K.learner_tick(s, lay, np.ones(3), 0.1)
+    K.learner_tick(s, lay, np.ones(3), 0.1)
+    ef_before = s[lay[L.LRN_OFF_EFSTATE]:lay[L.LRN_OFF_FLAGS]].copy()
+    W_before = snapshot(*lrn.network.weights)
+    bank_before = snapshot(lrn.filterbank.kernel_args[0])
+    a = K.learner_tick(s, lay, np.ones(3), 1e306)
+    assert math.isnan(a)
+    assert K.learner_check(s, lay, np.ones(3), np.array([1e306])) == L.OK  # input was fine
+    assert K.learner_status(s, lay) == L.ERR_DIVERGED + 0
+    assert_same(W_before, snapshot(*lrn.network.weights))
+    np.testing.assert_array_equal(s[lay[L.LRN_OFF_EFSTATE]:lay[L.LRN_OFF_FLAGS]], ef_before)
+    assert_same(bank_before, snapshot(lrn.filterbank.kernel_args[0]))  # lag 1: learn came first
+    assert lrn.ticks == 2
+    K.learner_clear_status(s, lay)
+    assert K.learner_status(s, lay) == L.OK
+    # the learner goes on normally afterwards
+    assert math.isfinite(K.learner_tick(s, lay, np.ones(3), 0.1))
+
+
+# --- from the user's own njit code ---------------------------------------------------------
+@njit
+def _user_loop(state, layout, P, E):
+    T = P.shape[0]
+    out = np.empty(T)
+    for t in range(T):
+        out[t] = K.learner_tick(state, layout, P[t], E[t])
+    bs, bl, ns, nl = K.learner_parts(state, layout)
+    return out, K.learner_status(state, layout), ns.shape[0], K.bank_output(bs, bl).shape[0]
+
+
+@njit
+def _user_loop_vec(state, layout, P, E):
+    acc = 0.0
+    for t in range(P.shape[0]):
+        acc += K.learner_tick_vec(state, layout, P[t], E[t])
+    return acc
+
+
+@njit
+def _user_run(state, layout, P, E, out):
+    return K.learner_run(state, layout, P, E, out)
+
+
+@njit
+def _user_bank(state, layout, X):
+    Y = np.empty((X.shape[0], K.bank_output(state, layout).shape[0]))
+    for t in range(X.shape[0]):
+        K.bank_step(state, layout, X[t])
+        Y[t] = K.bank_output(state, layout)
+    return Y
+
+
+def test_learner_kernels_from_user_njit():
+    T = 100
+    rng = np.random.default_rng(2)
+    P = rng.normal(size=(T, 3))
+    E = rng.normal(size=T) * 0.3
+    a = make_learner(ef=EF_BA, seed=3)
+    out, st, ns_len, nb = _user_loop(*a.kernel_args, P, E)
+    assert st == 0 and ns_len == a.network.kernel_args[0].shape[0] and nb == 12
+    nv = naive_learner_from(make_learner(ef=EF_BA, seed=3))
+    assert max_abs(out, nv.run(P, E)) <= TOL
+    b = make_learner(ef=EF_BA, seed=3)
+    out2 = np.empty(T)
+    assert _user_run(*b.kernel_args, P, E[:, None], out2) == T
+    assert out.tobytes() == out2.tobytes()
+    c = make_learner(ef=EF_BA, seed=3)
+    E2 = rng.normal(size=(T, 2))
+    acc = _user_loop_vec(*c.kernel_args, P, E2)
+    nv = naive_learner_from(make_learner(ef=EF_BA, seed=3))
+    assert abs(acc - nv.run(P, E2).sum()) <= 1e-10
+    bank = rtcldl.FilterBank(3, 4, 3, 10)
+    Y = _user_bank(*bank.kernel_args, P)
+    from scipy.signal import sosfilt
+    for k in range(4):
+        np.testing.assert_allclose(Y[:, k::4], sosfilt(bank.sos[k], P, axis=0), rtol=0,
+                                   atol=1e-12)
+
+
+# --- no allocation per tick -------------------------------------------------------------------
+@njit
+def _tick_loop(state, layout, x, n):
+    a = 0.0
+    for t in range(n):
+        a += K.learner_tick(state, layout, x, 0.01)
+    return a
+
+
+@njit
+def _tick_vec_loop(state, layout, x, e, n):
+    a = 0.0
+    for t in range(n):
+        a += K.learner_tick_vec(state, layout, x, e)
+    return a
+
+
+@njit
+def _run_loop(state, layout, P, E, out, n):
+    done = 0
+    for t in range(n):
+        done += K.learner_run(state, layout, P, E, out)
+    return done
+
+
+@pytest.mark.skipif(not JIT, reason="allocation statistics need compiled code")
+def test_no_allocation_per_tick():
+    from numba.core.runtime import _nrt_python, rtsys
+
+    was_enabled = _nrt_python.memsys_stats_enabled()
+    _nrt_python.memsys_enable_stats()   # what NUMBA_NRT_STATS=1 does
+    try:
+        _check_no_allocation(rtsys)
+    finally:
+        if not was_enabled:
+            _nrt_python.memsys_disable_stats()
+
+
+def _check_no_allocation(rtsys):
+    def allocs(fn, *args):
+        fn(*args)                       # compile and warm up
+        before = rtsys.get_allocation_stats()
+        fn(*args)
+        after = rtsys.get_allocation_stats()
+        return after.alloc - before.alloc, after.mi_alloc - before.mi_alloc
+
+    for kw in (dict(ef=EF_BA, lag=1), dict(ef=EF_SOS, lag=0, bias=True),
+               dict(m=8, K_=5, sizes=(11, 11, 11, 3), kind="delay")):
+        lrn = make_learner(**kw)
+        s, lay = lrn.kernel_args
+        x = np.linspace(-1, 1, lrn.filterbank.n_channels)
+        e = np.full(lrn.network.n_outputs, 0.01)
+        P = np.tile(x, (50, 1))
+        E = np.full((50, 1), 0.01)
+        out = np.empty(50)
+        # calls of 1 and of 2000 ticks allocate the same (the argument boxing only)
+        assert allocs(_tick_loop, s, lay, x, 1) == allocs(_tick_loop, s, lay, x, 2000)
+        assert allocs(_tick_vec_loop, s, lay, x, e, 1) == allocs(_tick_vec_loop, s, lay, x, e, 2000)
+        assert allocs(_run_loop, s, lay, P, E, out, 1) == allocs(_run_loop, s, lay, P, E, out, 40)
+        assert lrn.ticks > 4000 and math.isfinite(out[-1])
