@@ -54,9 +54,12 @@ def test_cli_table_and_report(tmp_path):
     assert (out / "summary.md").read_text().startswith("| check |")
 
 
-def test_cli_rejects_unknown_group():
-    p = analyse("--only", "42")
-    assert p.returncode == 2 and "unknown check group" in p.stderr
+def test_cli_rejects_unknown_group(capsys):
+    from rtcldl.cli import build_parser
+
+    args = build_parser().parse_args(["analyse", "--only", "42"])
+    assert args.func(args) == 2
+    assert "unknown check group" in capsys.readouterr().err
 
 
 def test_cli_without_analysis_dir(tmp_path, monkeypatch):
