@@ -23,6 +23,17 @@ a causal IIR error filter that models T_R for
 python-control is imported inside the functions that need it: ``import
 rtcldl`` never imports this package, and importing this package costs no
 python-control import until a model is built.
+
+Example
+-------
+>>> from rtcldl.zspace import ReflexLoop, integrator, design_error_filter, bode_plot
+>>> loop = ReflexLoop(integrator(delay=2, dt=0.05), 0.5, T=3)  # Q_R = z^-2/(1-z^-1), P reflex 0.5
+>>> print(loop.T_R)                       # doctest: +SKIP
+>>> loop.stability().stable, round(loop.dc_gain(), 6)
+(True, -2.0)
+>>> f = design_error_filter(loop)         # for ClosedLoopLearner(error_filter=f.sos)
+>>> round(f.dc_gain, 12)
+1.0
 """
 from __future__ import annotations
 
@@ -38,6 +49,7 @@ from rtcldl.zspace.models import (
 )
 from rtcldl.zspace.errorfilter import ErrorFilter, design_error_filter
 from rtcldl.zspace.linefollower import LineFollowerModel, line_follower_loop
+from rtcldl.zspace.plots import bode_plot, pole_zero_plot
 
 __all__ = [
     "ReflexLoop",
@@ -52,4 +64,6 @@ __all__ = [
     "design_error_filter",
     "LineFollowerModel",
     "line_follower_loop",
+    "bode_plot",
+    "pole_zero_plot",
 ]
