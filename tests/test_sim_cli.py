@@ -113,3 +113,16 @@ def test_reproduce_quick_end_to_end(tmp_path):
     trials = res["trials"]
     assert all(t["success_step"] is None for t in trials if t["mode"] == "reflex")
     assert any(t["success_step"] is not None for t in trials if t["mode"] == "learn")
+
+
+def test_import_boundaries():
+    """pymunk/cv2/matplotlib/tqdm stay out of ``import rtcldl``; the sim never imports the CLI,
+    z-space or matplotlib until a figure is drawn."""
+    code = ("import sys, rtcldl\n"
+            "heavy = ('pymunk', 'cv2', 'matplotlib', 'tqdm', 'rtcldl.sim')\n"
+            "assert not [m for m in sys.modules if m.startswith(heavy)], 'core'\n"
+            "import rtcldl.sim\n"
+            "bad = [m for m in sys.modules if m.startswith(('rtcldl.cli', 'rtcldl.zspace', 'matplotlib', 'tqdm'))]\n"
+            "assert not bad, bad\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
