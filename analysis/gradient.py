@@ -87,15 +87,20 @@ def check_gradient(n: int = 400, seed: int = 0, loops=GRAD_LOOPS):
     d = disturbance(n, seed + 4)
     results, fig = [], {"rows": []}
     for net_kind, h, key in (("linear", 1e-3, "4-linear"), ("tanh", 1e-4, "4-tanh")):
-        worst, where = 0.0, ""
+        worst, where, naive_best = 0.0, "", np.inf
         for spec in loops:
             ref = rtcldl.Network(n_inputs=5, **NETS[net_kind], learning_rate=0.0, seed=seed + 7,
                                  init="uniform_symmetric")
             w = ref.weights
             _, e = cost(spec, d, net_kind, w)
-            pred = zspace_gradient(spec, e, gradient_signal(d, net_kind, w))
+            g = gradient_signal(d, net_kind, w)
+            pred = zspace_gradient(spec, e, g)
             fd = fd_gradient(spec, d, net_kind, w, h)
             rel = float(np.linalg.norm(fd - pred) / np.linalg.norm(pred))
+            # The same prediction with T_R replaced by 1 (or by -1, rtcldl's sign): how far off is it?
+            naive = 2.0 * (e @ g)
+            naive_best = min(naive_best, float(min(np.linalg.norm(fd - naive), np.linalg.norm(fd + naive))
+                                               / np.linalg.norm(fd)))
             fig["rows"].append((net_kind, spec.label, rel))
             if rel >= worst:
                 worst, where = rel, spec.label
@@ -105,7 +110,8 @@ def check_gradient(n: int = 400, seed: int = 0, loops=GRAD_LOOPS):
             equation="d(sum E^2)/dw = sum 2E (T_R * dA_P/dw)",
             measured=worst, tolerance=1e-4, passed=_within(worst, 1e-4), key=key,
             note=(f"|FD - z-space| / |z-space| over all {n_w} weights, central differences h={h:g}, "
-                  f"{len(loops)} loops x {n} ticks; worst: {where}"),
+                  f"{len(loops)} loops x {n} ticks; worst: {where}; with T_R replaced by +-1 the "
+                  f"prediction is off by a relative {naive_best:.3g} or more"),
         ))
     return results, fig
 

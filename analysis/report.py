@@ -198,8 +198,10 @@ def findings(results: list[CheckResult], figs: dict[str, Any] | None = None) -> 
                    f"(max deviation {_num(iff.measured)}): the paper's conclusion survives the error in eq. 10.")
     g = by.get("4-linear")
     if g:
-        out.append(f"The exact gradient is 2E correlated with T_R applied to dA_P/dw (finite differences agree to "
-                   f"{_num(g.measured)}); it is not the gradient with T_R = 1.")
+        naive = g.note.split("with T_R replaced by +-1 the prediction is off by a relative ")[-1].split(" ")[0]
+        out.append(f"The exact gradient (eqs. 4, 15) is 2E correlated with T_R applied to dA_P/dw: finite "
+                   f"differences agree to {_num(g.measured)}. With T_R replaced by +-1 the same formula is off by "
+                   f"a relative {naive} or more: T_R = 1 gives an update direction, not the gradient.")
     for r in (x for x in results if x.key.startswith("4-cos-")):
         rule = "T_R = 1" if "paper" in r.key else "The T_R error filter"
         bank = r.name.split(", ")[-1]
