@@ -206,14 +206,6 @@ def _guard_net():
     return net
 
 
-BUG_ELEMENT_CHECK = (
-    "BUG: rtcldl/kernels/network.py _update_is_finite: with the FASTMATH flags (reassoc) "
-    "'w = W[j,i] + c*x[i]; if w - w != 0.0' is folded to False when compiled, so an update "
-    "that overflows a weight to inf passes the exact check; network_learn returns OK and "
-    "writes inf into W (correct, ERR_DIVERGED + layer, under NUMBA_DISABLE_JIT=1)")
-
-
-@pytest.mark.xfail(JIT, strict=True, reason=BUG_ELEMENT_CHECK)
 def test_divergence_element_check_refuses_an_overflowing_update():
     net = _guard_net()
     state, layout = net.kernel_args
