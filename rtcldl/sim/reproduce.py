@@ -58,20 +58,20 @@ class Plan:
 
     steps: int = 5000
     repeats: int = 10
-    seed_repeats: int = 5
+    seed_repeats: int = 10
     n_seeds: int = 5
     transfer_pairs: tuple[tuple[str, str], ...] = tuple(
         (a, b) for a in BUILTIN_TRACKS for b in BUILTIN_TRACKS if a != b)
-    transfer_repeats: int = 3
+    transfer_repeats: int = 5
     etas: tuple[float, ...] = SWEEP_ETAS
     track: str = DEFAULT_TRACK
     tracks: tuple[str, ...] = BUILTIN_TRACKS
-    record_every: int = 10
+    record_every: int = 25
     name: str = "full"
 
 
 def full_plan() -> Plan:
-    """The paper's protocol: 10 repeats, 5000-step trials."""
+    """The paper's protocol: 10 repeats per condition, 5000-step trials (250 s, ~15 laps)."""
     return Plan()
 
 

@@ -158,11 +158,16 @@ def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_ev
 
     cfg = world.config
     v0, alpha, beta = cfg.v0, cfg.alpha, cfg.beta
-    err = np.zeros(steps)
-    act = np.zeros(steps)
-    pose = np.zeros((steps, 3))
-    vl_tr = np.zeros(steps)
-    vr_tr = np.zeros(steps)
+    # per-step traces go to lists (an append costs ~30 ns, a numpy item store ~270 ns)
+    err: list[float] = []
+    act: list[float] = []
+    xs: list[float] = []
+    ys: list[float] = []
+    ths: list[float] = []
+    vls: list[float] = []
+    vrs: list[float] = []
+    put_e, put_a, put_x, put_y, put_th = err.append, act.append, xs.append, ys.append, ths.append
+    put_vl, put_vr = vls.append, vrs.append
     net = learner.network if learner is not None else None
     n_layers = net.n_layers if net is not None else 0
     n_rec = (steps + record_every - 1) // record_every
@@ -174,40 +179,39 @@ def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_ev
     x, y, th = world.pose
     lost = diverged = False
     k = 0
-    t = 0
     t0 = time.perf_counter()
     for t in range(steps):
-        err[t] = e
-        pose[t, 0] = x
-        pose[t, 1] = y
-        pose[t, 2] = th
         if learn_step is not None:
             try:
                 a = learn_step(p, e)
             except DivergenceError:
                 diverged = True
                 break
-            act[t] = a
             u = alpha * e + beta * a
             if t % record_every == record_every - 1:
                 wd[k] = net.weight_distance()
                 wd_steps[k] = t
                 k += 1
         else:
+            a = 0.0
             u = alpha * e
         vl = v0 - u
         vr = v0 + u
-        vl_tr[t] = vl
-        vr_tr[t] = vr
+        put_e(e)
+        put_a(a)
+        put_x(x)
+        put_y(y)
+        put_th(th)
+        put_vl(vl)
+        put_vr(vr)
         e, p = step_world(vl, vr)
         x, y, th = world.last_pose
         if world.lost_line:
             lost = True
             break
-    else:
-        t = steps - 1
-    n = t + 1 if not diverged else t
     wall = time.perf_counter() - t0
+    pose = np.column_stack((np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64),
+                            np.asarray(ths, dtype=np.float64))) if xs else np.zeros((0, 3))
     first = None
     if net is not None:
         first = net.weights[0]
@@ -215,7 +219,8 @@ def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_ev
         mode=mode or ("reflex" if learner is None else "learn"), track=world.track.name,
         engine=world.engine, seed=world.seed,
         learning_rate=float(net.learning_rate[0]) if net is not None else 0.0, steps=int(steps),
-        error=err[:n], action=act[:n], pose=pose[:n], v_left=vl_tr[:n], v_right=vr_tr[:n],
+        error=np.asarray(err, dtype=np.float64), action=np.asarray(act, dtype=np.float64),
+        pose=pose, v_left=np.asarray(vls, dtype=np.float64), v_right=np.asarray(vrs, dtype=np.float64),
         wd_steps=wd_steps[:k], weight_distance=wd[:k], first_layer=first, lost_line=lost,
         diverged=diverged, wall_time_s=wall)
 
