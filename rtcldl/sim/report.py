@@ -186,9 +186,14 @@ def analyse(study: dict[str, Any]) -> dict[str, Any]:
         "paper": "no significant difference over seeds 0-4 (Fig. box A)",
         "measured": ("median steps by seed " + ", ".join(
             f"{s}: {_fmt(float(np.median([v for v in vals if v is not None])) if any(v is not None for v in vals) else float('nan'), 4)}"
-            for s, vals in succ_by_seed.items()) + f"; Kruskal-Wallis p = {_fmt(p_kw, 2)}; {n_fail} never succeeded"),
+            for s, vals in succ_by_seed.items()) + f"; Kruskal-Wallis p = {_fmt(p_kw, 2)}; {n_fail} never succeeded"
+            + (f"; largest / smallest seed median = {_fmt(max(map(np.median, groups)) / min(map(np.median, groups)))}"
+               if groups and all(groups) else "")),
         "verdict": REPRODUCED if (math.isfinite(p_kw) and p_kw > 0.05 and n_fail == 0) else NOT_REPRODUCED,
-        "note": "rule: Kruskal-Wallis over seeds, p > 0.05, every trial succeeds",
+        "note": ("rule: Kruskal-Wallis over seeds, p > 0.05, every trial succeeds. Each seed is "
+                 "repeated over the same sensor-noise seeds, so even a small, consistent shift of "
+                 "the success step is significant; success can only start where the track lets "
+                 "the 100-step average of |E| drop, so success steps cluster by lap position."),
     })
     # first-layer weights
     nP = cfg.n_predictors
