@@ -175,7 +175,8 @@ def study_figures(study: dict[str, Any], analysis: dict[str, Any], out_dir: str)
         ax[1, 0].set_yticklabels(cfg.predictor_labels(), fontsize=7)
         ax[1, 0].set_xticks(list(range(K)) + [K + 1 + k for k in range(K)])
         ax[1, 0].set_xticklabels([f"f{k}" for k in range(K)] * 2, fontsize=7)
-        ax[1, 0].set_title("C: first layer, |W0| (left) and |W0 - W0_init| (right), normalised", fontsize=9)
+        ax[1, 0].set_title("C: first layer |W0| (left), learnt change |W0 - W0_init| (right);\n"
+                           "summed over neurons, normalised, white = largest", fontsize=9)
     wd_trials = [t for t in learn if "wd" in t and len(t["wd"])]
     if wd_trials:
         for l in range(wd_trials[0]["wd"].shape[1]):
@@ -186,7 +187,8 @@ def study_figures(study: dict[str, Any], analysis: dict[str, Any], out_dir: str)
         ax[1, 1].legend(fontsize=8)
         ax[1, 1].set_xlabel("time (s)")
         ax[1, 1].set_ylabel("||W - W0|| / ||W0|| (median)")
-        ax[1, 1].set_title("D: weight distance per layer", fontsize=9)
+        ax[1, 1].set_title("D: weight distance per layer (a layer initialised at zero:\n"
+                           "absolute distance ||W||)", fontsize=9)
     fig.tight_layout()
     p = os.path.join(out_dir, "fig_sim.png")
     fig.savefig(p, dpi=110)
