@@ -42,13 +42,13 @@ def convergence_step(e: np.ndarray, reference_rms: float, frac: float = TOL, w: 
     return int(above[-1] + 1) if above[-1] + 1 < e.size else None
 
 
-def learn_run(spec: LoopSpec, d: np.ndarray, rule: str, eta: float = ETA, seed: int = 0):
+def learn_run(spec: LoopSpec, d: np.ndarray, rule: str, eta: float = ETA, seed: int = 0, bank: str = "delay"):
     """Run the loop with learning on; ``rule`` is ``"T_R=1"`` or ``"T_R filter"``."""
     from rtcldl.zspace import design_error_filter
 
     ef = None if rule == "T_R=1" else design_error_filter(spec.zspace()).sos
-    learner = make_learner(n_filters=N_TAPS, bank="delay", learning_rate=eta, init="zeros", seed=seed,
-                           error_filter=ef, lag=1)
+    learner = make_learner(n_filters=N_TAPS if bank == "delay" else 5, bank=bank, learning_rate=eta, init="zeros",
+                           seed=seed, error_filter=ef, lag=1)
     return run_loop(spec, d, controller=learner.step), learner
 
 
@@ -67,6 +67,7 @@ def check_learning_goal(n: int = 6000, seed: int = 0, loops=GOAL_LOOPS, eta: flo
         res = _goal(d, rule, mismatch, eta, seed, curves)
         res.key, res.passed = key, None
         res.name += ", Q_R delay 2 > lag (reported)"
+        res.note += "; " + _mismatch_probe(d, rule, mismatch[0], eta, seed)
         out.append(res)
     steps = curves.pop("steps", {})
     return out, {"curves": curves, "steps": steps}
@@ -106,3 +107,19 @@ def _goal(d, rule, loops, eta, seed, curves) -> CheckResult:
               f"D smoothed by a double pole at {POLE:g}. "
               + "; ".join(notes)),
     )
+
+
+def _mismatch_probe(d, rule: str, spec: LoopSpec, eta: float, seed: int) -> str:
+    """Is the Q_R-delay-2 failure a step-size problem, and does the paper's bank avoid it?"""
+    tail = slice(d.size - 500, d.size)
+    rms_ref = float(np.sqrt(np.mean(run_loop(spec, d).e[tail] ** 2)))
+    parts = []
+    for eta_i, bank in ((eta / 10.0, "delay"), (eta, "resonator")):
+        try:
+            run, _ = learn_run(spec, d, rule, eta_i, seed, bank=bank)
+            ratio = f"{float(np.sqrt(np.mean(run.e[tail] ** 2))) / rms_ref:.3g}"
+        except rtcldl.DivergenceError:
+            ratio = "diverged"
+        parts.append(f"{bank} bank, eta={eta_i:g}: final RMS E / reflex {ratio}")
+    return ("probe: " + "; ".join(parts) + " (above 1: worse than the reflex; the resonator bank cannot "
+            "represent A_P^d, so it cannot reach 0)")
