@@ -47,6 +47,7 @@ from rtcldl.zspace.models import (
     integrator,
     z_operator,
 )
+from rtcldl.zspace.systems import tf_coefficients
 from rtcldl.zspace.errorfilter import ErrorFilter, design_error_filter
 from rtcldl.zspace.linefollower import LineFollowerModel, line_follower_loop
 from rtcldl.zspace.plots import bode_plot, pole_zero_plot
@@ -60,6 +61,7 @@ __all__ = [
     "delay",
     "integrator",
     "z_operator",
+    "tf_coefficients",
     "ErrorFilter",
     "design_error_filter",
     "LineFollowerModel",

@@ -35,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from rtcldl.zspace.models import ReflexLoop, TimeResponse, _check_dt, tf_coefficients
+from rtcldl.zspace.models import ReflexLoop, TimeResponse
+from rtcldl.zspace.systems import _check_dt, tf_coefficients
 
 _NORMALISATIONS = ("dc", "none", "peak")
 

@@ -10,7 +10,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from rtcldl.zspace.models import frequency_response, tf_coefficients
+from rtcldl.zspace.models import frequency_response
+from rtcldl.zspace.systems import tf_coefficients
 
 
 def _pyplot():
