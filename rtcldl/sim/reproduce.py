@@ -184,6 +184,17 @@ def _run_spec(job: tuple[dict[str, Any], SimConfig, LearnerConfig]) -> dict[str,
     return out
 
 
+def _warm_up(config: SimConfig, lconfig: LearnerConfig) -> None:
+    """Compile (or load) every numba kernel of a trial once in this process, so that the
+    workers find a warm on-disk cache instead of each compiling the same kernels."""
+    from rtcldl.sim.trial import make_learner, run_trial
+    from rtcldl.sim.track import Track
+    from rtcldl.sim.world import World
+
+    world = World(config, track=Track.straight(200.0))
+    run_trial(world, make_learner(config.n_predictors, 1e-3, 0, lconfig), 3, record_every=1)
+
+
 def _worker_init() -> None:
     # one BLAS thread per worker: the pool already uses the cores
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -220,6 +231,7 @@ def run_study(plan: Plan | None = None, *, jobs: int = 2, config: SimConfig | No
     else:
         import multiprocessing as mp
 
+        _warm_up(config, lconfig)
         ctx = mp.get_context("spawn")
         with ctx.Pool(jobs, initializer=_worker_init) as pool:
             for res in pool.imap_unordered(_run_spec, [work[i] for i in order], chunksize=1):
