@@ -224,6 +224,21 @@ def findings(results: list[CheckResult], figs: dict[str, Any] | None = None) -> 
         conv = "; ".join(f"{rule} on {label}: {'never' if st is None else st}" for (rule, label), st in steps.items())
         out.append(f"Learning goal in the linear loop: T_R = 1 {status(s1)}, T_R filter {status(s2)}"
                    + (f"; convergence step ({conv})" if conv else "") + ".")
+    q6, t6, lf2 = by.get("6-Q_R"), by.get("6-T_R"), by.get("2-linefollower")
+    if q6 and t6 and q6.measured is not None and t6.measured is not None:
+        dyn = q6.note.split("dynamic (pymunk) engine: ")[-1]
+        out.append(f"Line follower model (kinematic engine): the derived Q_R fits the open-loop small-signal "
+                   f"response with NRMSE {_num(q6.measured)}, T_R the closed-loop one with NRMSE "
+                   f"{_num(t6.measured)}" + (f", and T_R's impulse response to {_num(lf2.measured)}"
+                                             if lf2 and lf2.measured is not None else "")
+                   + f". The dynamic (pymunk) engine is not covered by the kinematic model: {dyn}.")
+    e14 = by.get("8")
+    if e14:
+        lit = e14.note.split("(literal Lambda(-z): ")[-1].split(")")[0] if "literal" in e14.note else "?"
+        out.append(f"Eq. 14: reading Lambda(-z) as Lambda(z^-1) (time reversal), the z^0 coefficient of "
+                   f"Phi(z) Lambda(z^-1) is the lag-0 correlation sum_t Phi_t Lambda_t, and rtcldl's accumulated "
+                   f"lag=0 update equals eta times it to {_num(e14.measured)} ({status(e14)}); read literally "
+                   f"(z -> -z) the z^0 coefficient is only Phi_0 Lambda_0, off by a relative {lit}.")
     lf = by.get("7-filter")
     if lf and lf.measured is not None and "Comparison: " in lf.note:
         out.append("Line follower (check 7): " + lf.note.split("Comparison: ", 1)[1] + ".")
