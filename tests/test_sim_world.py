@@ -259,3 +259,15 @@ def test_config_to_dict_is_json_friendly():
     json.dumps(d)
     assert d["v0"] == 40.0 and d["alpha"] == 200.0 and d["beta"] == 100.0
     assert d["rows"][0]["n"] == 8
+
+
+def test_reflex_steering_turns_back_towards_the_line():
+    w = World(CLEAN, track=Track.straight())
+    e, _ = w.place(100.0, -0.8, 0.0)  # robot right of the line
+    vl, vr = w.wheel_speeds(e)
+    assert e > 0 and vr > vl  # turn left
+    assert w.wheel_speeds(0.0, 0.01) == pytest.approx((CLEAN.v0 - CLEAN.beta * 0.01,
+                                                       CLEAN.v0 + CLEAN.beta * 0.01))
+    for _ in range(60):
+        e, _ = w.step(*w.wheel_speeds(e))
+    assert abs(w.pose[1]) < 0.3 and abs(w.pose[2]) < 0.05  # back on the line, aligned
