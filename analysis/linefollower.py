@@ -18,10 +18,7 @@ START_X = 50.0
 def _sim():
     """Import the simulation; None if it is not installed/usable."""
     try:
-        from rtcldl.sim.config import LearnerConfig, SimConfig
-        from rtcldl.sim.track import Track
-        from rtcldl.sim.trial import run_trial
-        from rtcldl.sim.world import World
+        from rtcldl.sim import LearnerConfig, SimConfig, Track, World, run_trial
     except ImportError as exc:  # pragma: no cover - depends on the environment
         return None, f"rtcldl.sim not usable: {exc}"
     return dict(SimConfig=SimConfig, LearnerConfig=LearnerConfig, Track=Track, World=World,
@@ -146,6 +143,11 @@ def check_linefollower_model(n_open: int = 40, n_closed: int = 300, seed: int = 
 
 # ------------------------------------------------------------------ check 7
 def _learner(sim, cfg, lc, learning_rate: float, seed: int, error_filter):
+    """``rtcldl.sim.make_learner`` plus an error filter (which that function does not take).
+
+    Built from the same ``LearnerConfig`` fields; tests check that without a
+    filter it is identical to the simulation's own learner.
+    """
     import rtcldl
 
     bank = rtcldl.FilterBank(n_channels=cfg.n_predictors, n_filters=lc.n_filters, min_period=lc.min_period,

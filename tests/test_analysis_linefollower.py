@@ -1,0 +1,70 @@
+"""Line-follower checks (2, 6, 7) against the simulation; skipped without rtcldl.sim."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("control")
+sim = pytest.importorskip("rtcldl.sim")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from analysis import linefollower as lf  # noqa: E402
+
+
+def by_key(results):
+    return {r.key: r for r in results}
+
+
+def test_T_R_impulse_on_the_line_follower_within_10_percent():
+    (r,), fig = lf.check_T_R_linefollower()
+    assert r.key == "2-linefollower" and r.tolerance == 0.1
+    assert r.passed and r.measured <= 0.1, r.note
+    assert np.max(np.abs(fig["h"])) > 0.1  # a real response was compared
+
+
+def test_derived_model_fits_the_simulation():
+    res, fig = lf.check_linefollower_model()
+    r = by_key(res)
+    assert r["6-Q_R"].passed and r["6-Q_R"].measured <= 0.1, r["6-Q_R"].note
+    assert r["6-T_R"].passed and r["6-T_R"].measured <= 0.1, r["6-T_R"].note
+    assert np.max(np.abs(fig["open"]["meas"])) > 0.01
+
+
+def test_model_mismatch_is_detected():
+    # The same measurement against a model with the wrong wheel base must fail the 10 % target:
+    # the check can tell a right model from a wrong one.
+    from rtcldl.zspace import line_follower_loop
+
+    s, _ = lf._sim()
+    cfg = sim.SimConfig()
+    x = np.zeros(40)
+    x[0:5], x[5:10] = 0.5, -0.5
+    meas = lf.drive(s, cfg, 40, half_diff=x) - lf.drive(s, cfg, 40)
+    wrong = line_follower_loop(cfg.replace(wheel_base=1.5 * cfg.wheel_base))
+    pred = -lf.forced(wrong.q_r, x)
+    assert np.sqrt(np.mean((meas - pred) ** 2)) / np.sqrt(np.mean(meas ** 2)) > 0.1
+
+
+def test_analysis_learner_equals_the_simulations_learner():
+    cfg, lc = sim.SimConfig(), sim.LearnerConfig()
+    s, _ = lf._sim()
+    mine = lf._learner(s, cfg, lc, 1e-2, 3, None)
+    theirs = sim.make_learner(cfg.n_predictors, 1e-2, 3, lc)
+    for a, b in zip(mine.network.weights, theirs.network.weights):
+        np.testing.assert_array_equal(a, b)
+    a = sim.run_trial(sim.World(cfg, track="wavy", seed=3), mine, 300)
+    b = sim.run_trial(sim.World(cfg, track="wavy", seed=3), theirs, 300)
+    np.testing.assert_array_equal(a.error, b.error)
+
+
+def test_learning_comparison_reports_both_rules():
+    res, data = lf.check_linefollower_learning(tracks=("wavy",), seeds=(0,), steps=1500)
+    r = by_key(res)
+    assert r["7-paper"].passed is None and r["7-filter"].passed is None  # reported, not judged
+    assert r["7-paper"].measured > 0 and r["7-filter"].measured > 0
+    assert "Comparison:" in r["7-filter"].note
+    # the filter really changed the run (same seed and track otherwise)
+    assert data["trials"]["T_R=1"][0]["rms"] != data["trials"]["T_R filter"][0]["rms"]
