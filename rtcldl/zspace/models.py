@@ -8,7 +8,7 @@ Conventions
 * The loop is the one of the paper's Fig. 1A: the plant ``Q_R`` maps the sum
   of the delayed disturbance, the reflex action ``A_R = H_R E`` and the
   predictive action ``A_P`` to the sensed state ``S_a``; ``E = S_d - S_a``.
-  Hence ``E = S/(1+H_R Q_R) * S_d + T_R z^-T * D + T_R * A_P`` with
+  Hence ``E = S_d / (1 + H_R Q_R) + T_R z^-T D + T_R A_P`` with
   ``T_R = -Q_R / (1 + H_R Q_R)``; in python-control ``T_R = -feedback(Q, H)``.
 * Stability is judged from the characteristic polynomial
   ``den(Q) den(H) + num(Q) num(H)`` (internal stability), not from the poles
