@@ -210,59 +210,59 @@ def test_divergence_status_and_error_filter_not_committed():
 
 
 # --- from the user's own njit code ---------------------------------------------------------
+# One user function covers all three entry points (each njit caller costs seconds to compile).
 @njit
-def _user_loop(state, layout, P, E):
-    T = P.shape[0]
-    out = np.empty(T)
-    for t in range(T):
-        out[t] = K.learner_tick(state, layout, P[t], E[t])
+def _user_ticks(state, layout, P, E, out, mode, n_rep):
+    """mode 0: learner_tick with E[t, 0]; 1: learner_tick_vec with E[t]; 2: learner_run.
+    The loop over the rows of P is repeated n_rep times; writes out, allocates nothing."""
+    done = 0
+    for _ in range(n_rep):
+        if mode == 2:
+            done += K.learner_run(state, layout, P, E, out)
+        else:
+            for t in range(P.shape[0]):
+                if mode == 0:
+                    out[t] = K.learner_tick(state, layout, P[t], E[t, 0])
+                else:
+                    out[t] = K.learner_tick_vec(state, layout, P[t], E[t])
+                done += 1
     bs, bl, ns, nl = K.learner_parts(state, layout)
-    return out, K.learner_status(state, layout), ns.shape[0], K.bank_output(bs, bl).shape[0]
-
-
-@njit
-def _user_loop_vec(state, layout, P, E):
-    acc = 0.0
-    for t in range(P.shape[0]):
-        acc += K.learner_tick_vec(state, layout, P[t], E[t])
-    return acc
-
-
-@njit
-def _user_run(state, layout, P, E, out):
-    return K.learner_run(state, layout, P, E, out)
+    return done, K.learner_status(state, layout), ns.shape[0], K.bank_output(bs, bl).shape[0]
 
 
 @njit
 def _user_bank(state, layout, X):
+    """bank_step row by row over the first half, bank_run over the rest."""
     Y = np.empty((X.shape[0], K.bank_output(state, layout).shape[0]))
-    for t in range(X.shape[0]):
+    h = X.shape[0] // 2
+    for t in range(h):
         K.bank_step(state, layout, X[t])
         Y[t] = K.bank_output(state, layout)
-    return Y
+    done = K.bank_run(state, layout, X[h:], Y[h:])
+    return Y, h + done
 
 
 def test_learner_kernels_from_user_njit():
     T = 100
     rng = np.random.default_rng(2)
     P = rng.normal(size=(T, 3))
-    E = rng.normal(size=T) * 0.3
-    a = make_learner(ef=EF_BA, seed=3)
-    out, st, ns_len, nb = _user_loop(*a.kernel_args, P, E)
-    assert st == 0 and ns_len == a.network.kernel_args[0].shape[0] and nb == 12
-    nv = naive_learner_from(make_learner(ef=EF_BA, seed=3))
-    assert max_abs(out, nv.run(P, E)) <= TOL
-    b = make_learner(ef=EF_BA, seed=3)
-    out2 = np.empty(T)
-    assert _user_run(*b.kernel_args, P, E[:, None], out2) == T
-    assert out.tobytes() == out2.tobytes()
-    c = make_learner(ef=EF_BA, seed=3)
-    E2 = rng.normal(size=(T, 2))
-    acc = _user_loop_vec(*c.kernel_args, P, E2)
-    nv = naive_learner_from(make_learner(ef=EF_BA, seed=3))
-    assert abs(acc - nv.run(P, E2).sum()) <= 1e-10
+    E = rng.normal(size=(T, 1)) * 0.3
+    E2 = rng.normal(size=(T, 2)) * 0.3
+    outs = {}
+    for mode, EE in ((0, E), (1, E2), (2, E), (2, E2)):
+        lrn = make_learner(ef=EF_BA, seed=3)
+        out = np.full(T, np.nan)
+        done, st, ns_len, nb = _user_ticks(*lrn.kernel_args, P, EE, out, mode, 1)
+        assert done == T and st == 0 and nb == 12
+        assert ns_len == lrn.network.kernel_args[0].shape[0]
+        nv = naive_learner_from(make_learner(ef=EF_BA, seed=3))
+        assert max_abs(out, nv.run(P, EE)) <= TOL
+        outs[mode, EE.shape[1]] = out
+    assert outs[0, 1].tobytes() == outs[2, 1].tobytes()
+    assert outs[1, 2].tobytes() == outs[2, 2].tobytes()
     bank = rtcldl.FilterBank(3, 4, 3, 10)
-    Y = _user_bank(*bank.kernel_args, P)
+    Y, done = _user_bank(*bank.kernel_args, P)
+    assert done == T
     from scipy.signal import sosfilt
     for k in range(4):
         np.testing.assert_allclose(Y[:, k::4], sosfilt(bank.sos[k], P, axis=0), rtol=0,
@@ -270,30 +270,6 @@ def test_learner_kernels_from_user_njit():
 
 
 # --- no allocation per tick -------------------------------------------------------------------
-@njit
-def _tick_loop(state, layout, x, n):
-    a = 0.0
-    for t in range(n):
-        a += K.learner_tick(state, layout, x, 0.01)
-    return a
-
-
-@njit
-def _tick_vec_loop(state, layout, x, e, n):
-    a = 0.0
-    for t in range(n):
-        a += K.learner_tick_vec(state, layout, x, e)
-    return a
-
-
-@njit
-def _run_loop(state, layout, P, E, out, n):
-    done = 0
-    for t in range(n):
-        done += K.learner_run(state, layout, P, E, out)
-    return done
-
-
 @pytest.mark.skipif(not JIT, reason="allocation statistics need compiled code")
 def test_no_allocation_per_tick():
     from numba.core.runtime import _nrt_python, rtsys
@@ -308,10 +284,10 @@ def test_no_allocation_per_tick():
 
 
 def _check_no_allocation(rtsys):
-    def allocs(fn, *args):
-        fn(*args)                       # compile and warm up
+    def allocs(*args):
+        _user_ticks(*args)              # compile and warm up
         before = rtsys.get_allocation_stats()
-        fn(*args)
+        _user_ticks(*args)
         after = rtsys.get_allocation_stats()
         return after.alloc - before.alloc, after.mi_alloc - before.mi_alloc
 
@@ -320,12 +296,11 @@ def _check_no_allocation(rtsys):
         lrn = make_learner(**kw)
         s, lay = lrn.kernel_args
         x = np.linspace(-1, 1, lrn.filterbank.n_channels)
-        e = np.full(lrn.network.n_outputs, 0.01)
         P = np.tile(x, (50, 1))
-        E = np.full((50, 1), 0.01)
+        E1 = np.full((50, 1), 0.01)
+        Ev = np.full((50, lrn.network.n_outputs), 0.01)
         out = np.empty(50)
-        # calls of 1 and of 2000 ticks allocate the same (the argument boxing only)
-        assert allocs(_tick_loop, s, lay, x, 1) == allocs(_tick_loop, s, lay, x, 2000)
-        assert allocs(_tick_vec_loop, s, lay, x, e, 1) == allocs(_tick_vec_loop, s, lay, x, e, 2000)
-        assert allocs(_run_loop, s, lay, P, E, out, 1) == allocs(_run_loop, s, lay, P, E, out, 40)
-        assert lrn.ticks > 4000 and math.isfinite(out[-1])
+        # 50 ticks and 50 * 40 ticks per call allocate the same (the argument boxing only)
+        for mode, E in ((0, E1), (1, Ev), (2, E1), (2, Ev)):
+            assert allocs(s, lay, P, E, out, mode, 1) == allocs(s, lay, P, E, out, mode, 40)
+        assert lrn.ticks > 4 * 41 * 2 * 50 - 1 and math.isfinite(out[-1])

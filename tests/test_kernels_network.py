@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from numba import njit
 
+from hypothesis import given, settings, strategies as st
+
 import rtcldl
 from naive import NaiveNet, assert_same, max_abs, naive_network_forward, naive_network_learn, \
     naive_network_propagate, naive_network_run, snapshot
@@ -79,6 +81,29 @@ def test_forward_and_learn_500_ticks_vs_naive(cfg):
     assert net.updates == TICKS
     # the nets really moved (so the comparison is not trivially of constants)
     assert max(np.max(np.abs(w - w0)) for w, w0 in zip(net.weights, net.initial_weights)) > 1e-3
+
+
+@settings(max_examples=12, deadline=None, derandomize=True)
+@given(n_in=st.integers(1, 9), sizes=st.lists(st.integers(1, 7), min_size=1, max_size=4),
+       acts=st.lists(st.sampled_from(["tanh", "sigmoid_centered", "linear", "relu"]),
+                     min_size=4, max_size=4),
+       bias=st.booleans(), local=st.booleans(), vec=st.booleans(),
+       gain=st.floats(0.1, 2.0), seed=st.integers(0, 2**16))
+def test_random_architectures_vs_naive(n_in, sizes, acts, bias, local, vec, gain, seed):
+    net = make_net(n_in, sizes, acts[:len(sizes)], bias, gain, "local" if local else "backprop",
+                   seed=seed, eta=0.01)
+    nv = NaiveNet.from_network(net)
+    state, layout = net.kernel_args
+    rng = np.random.default_rng(seed)
+    for _ in range(40):
+        u = rng.normal(size=n_in)
+        assert K.network_forward(state, layout, u) == L.OK
+        assert max_abs(K.network_output(state, layout), naive_network_forward(nv, u)) <= TOL
+        e = rng.normal(size=sizes[-1] if vec else 1) * 0.3
+        assert K.network_learn(state, layout, e) == L.OK
+        naive_network_learn(nv, e)
+    for W, Wn, d, dn in zip(net.weights, nv.W, net.internal_errors, nv.d):
+        assert max_abs(W, Wn) <= TOL and max_abs(d, dn) <= TOL
 
 
 def test_network_propagate_writes_only_deltas_and_apply_uses_them():
@@ -274,7 +299,9 @@ def test_running_weight_bound():
 
 # --- kernels from a user's own njit loop ------------------------------------------------------
 @njit
-def _user_net_loop(state, layout, U, E, Y):
+def _user_net_loop(state, layout, U, E, Y, batch):
+    if batch:
+        return K.network_run(state, layout, U, E, Y), 0, 0.0, 0
     n_ok = 0
     for t in range(U.shape[0]):
         if t > 0:
@@ -289,9 +316,6 @@ def _user_net_loop(state, layout, U, E, Y):
     return n_ok, st, W[0, 0], K.layer_input(state, layout, 1).shape[0]
 
 
-@njit
-def _user_run(state, layout, U, E, Y):
-    return K.network_run(state, layout, U, E, Y)
 
 
 def test_network_kernels_from_user_njit():
@@ -303,7 +327,7 @@ def test_network_kernels_from_user_njit():
     U = rng.normal(size=(T, 8))
     E = rng.normal(size=(T, 3)) * 0.2
     Y = np.empty((T, 3))
-    n_ok, st, w00, n1 = _user_net_loop(*a.kernel_args, U, E, Y)
+    n_ok, st, w00, n1 = _user_net_loop(*a.kernel_args, U, E, Y, False)
     assert n_ok == T - 1 and st == 0 and n1 == 5
     Yn = naive_network_run(nv, U, E)
     assert max_abs(Y, Yn) <= TOL
@@ -312,5 +336,5 @@ def test_network_kernels_from_user_njit():
     naive_network_learn(nv, np.zeros(3))
     assert max_abs(a.weights[0], nv.W[0]) <= TOL and w00 == a.weights[0][0, 0]
     Y2 = np.empty((T, 3))
-    assert _user_run(*b.kernel_args, U, E, Y2) == T
+    assert _user_net_loop(*b.kernel_args, U, E, Y2, True)[0] == T
     assert max_abs(Y2, Y) == 0.0

@@ -353,3 +353,24 @@ def test_same_seed_same_actions_bit_for_bit():
 
 def test_repr():
     assert "ClosedLoopLearner" in repr(make(ef=EF)) and "lag=1" in repr(make())
+
+
+def test_bad_calls_on_the_owned_network_and_bank_leave_the_learner_state(busy_learner):
+    """The bank and network are views into the learner's arrays: their refused calls too
+    must leave every array of the learner as it was."""
+    before = all_state(busy_learner)
+    net, bank = busy_learner.network, busy_learner.filterbank
+    W = net.weights
+    for bad, exc in (([W[0], np.full_like(W[1], np.inf)], ValueError),
+                     ([W[0] + 1, W[1].astype(complex)], TypeError), (W[:1], ValueError)):
+        with pytest.raises(exc, match="weights"):
+            net.set_weights(bad)
+    with pytest.raises(ValueError, match=r"\bu\b"):
+        net.forward(np.full(net.n_inputs, np.nan))
+    with pytest.raises(ValueError, match="error"):
+        net.learn(np.nan)
+    with pytest.raises(ValueError, match=r"\bx\b"):
+        bank.step([1.0, np.inf, 0.0])
+    with pytest.raises(ValueError, match="learning_rate"):
+        net.learning_rate = [0.1]
+    assert_same(before, all_state(busy_learner))
