@@ -126,3 +126,13 @@ def test_import_boundaries():
             "assert not bad, bad\n")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_reproduce_options_parse():
+    from rtcldl.cli import build_parser
+
+    a = build_parser().parse_args(["reproduce", "--quick", "--steps", "7000", "--repeats", "4",
+                                   "--jobs", "1", "--out", "x"])
+    assert (a.quick, a.steps, a.repeats, a.jobs, a.out) == (True, 7000, 4, 1, "x")
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["reproduce", "--jobs", "0"])

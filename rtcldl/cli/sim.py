@@ -81,6 +81,10 @@ def register(subparsers: Any) -> None:
     r.add_argument("--quick", action="store_true", help="a reduced study for a first look (< 30 s)")
     r.add_argument("--jobs", type=_positive_int, default=2, metavar="N",
                    help="worker processes (default: 2)")
+    r.add_argument("--steps", type=_positive_int, default=None,
+                   help="steps per trial (default: 5000; 3000 with --quick)")
+    r.add_argument("--repeats", type=_positive_int, default=None,
+                   help="repeats per condition (default: 10; 3 with --quick)")
     r.add_argument("--docs-figure", metavar="PNG",
                    help="also write the overview figure (trajectories and E) here, e.g. docs/sim_trajectory.png")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -192,6 +196,11 @@ def run_reproduce(args: argparse.Namespace) -> int:
     except OSError as exc:
         return _fail("reproduce", f"cannot create {args.out!r}: {exc}")
     plan = quick_plan() if args.quick else full_plan()
+    changes = {k: v for k, v in (("steps", args.steps), ("repeats", args.repeats)) if v is not None}
+    if changes:
+        import dataclasses
+
+        plan = dataclasses.replace(plan, **changes)
     bar = None
     progress = None
     if not args.no_progress:
