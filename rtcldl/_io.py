@@ -39,7 +39,10 @@ def load_npz(path: str | os.PathLike, kind: str) -> tuple[dict, dict[str, np.nda
     """Read a file written by ``save_npz``; raise ``ValueError`` for anything else."""
     path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as data:
+        data = np.load(path, allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):  # a plain .npy holds one array
+            raise ValueError("not an .npz archive")
+        with data:
             arrays = {k: data[k] for k in data.files}
     except FileNotFoundError:
         raise
@@ -51,14 +54,17 @@ def load_npz(path: str | os.PathLike, kind: str) -> tuple[dict, dict[str, np.nda
         header: dict[str, Any] = json.loads(str(arrays.pop("__header__")))
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: corrupt rtcldl header: {exc}") from None
-    if header.get("format") != "rtcldl":
+    if not isinstance(header, dict) or header.get("format") != "rtcldl":
         raise ValueError(f"{path}: not an rtcldl file")
     if header.get("kind") != kind:
         raise ValueError(f"{path}: holds a {header.get('kind')!r}, expected a {kind!r}")
     if header.get("version") != FORMAT_VERSION:
         raise ValueError(f"{path}: file format version {header.get('version')} "
                          f"is not supported (this rtcldl reads version {FORMAT_VERSION})")
-    return header["config"], arrays
+    config = header.get("config")
+    if not isinstance(config, dict):
+        raise ValueError(f"{path}: rtcldl header has no configuration")
+    return config, arrays
 
 
 def require(arrays: dict[str, np.ndarray], key: str, shape: tuple, path: Any) -> np.ndarray:
