@@ -63,7 +63,8 @@ def test_sim_csv_track(tmp_path, capsys):
     assert d["track"] == "loop" and not d["lost_line"]
 
 
-@pytest.mark.parametrize("content", ["0,0\n1,1\n", "x,y\n0,0\nabc,1\n", "0,0\n100,0\n0,100\n100,100\n"])
+@pytest.mark.parametrize("content", ["0,0\n1,1\n", "x,y\n0,0\nabc,1\n", "0,0\n100,0\n0,100\n100,100\n",
+                                     "0,0\n1e7,0\n1e7,1e7\n"])
 def test_bad_track_file_fails_cleanly(tmp_path, content):
     p = tmp_path / "bad.csv"
     p.write_text(content)

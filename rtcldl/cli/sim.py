@@ -106,12 +106,12 @@ def run_sim(args: argparse.Namespace) -> int:
     from rtcldl.sim.world import World
 
     t0 = time.perf_counter()
+    config = SimConfig() if args.noise is None else SimConfig(noise_std=args.noise)
     try:
         track = Track.resolve(args.track)
+        raster = track.rasterise(config)
     except TrackError as exc:
         return _fail("sim", str(exc))
-    config = SimConfig() if args.noise is None else SimConfig(noise_std=args.noise)
-    raster = track.rasterise(config)
     record = 1 if args.out else 10
 
     def one(mode: str):
