@@ -44,7 +44,8 @@ def no_temp_files(d):
     dict(ef=EF, lag=0, c=[1.0, 3.0, 5.0]),
     dict(kind="delay", ef=np.array([[0.2, 0.1, 0.0, 1.0, -0.5, 0.1]]), bias=True),
     dict(kind="sos", sizes=(4, 1), lag=0),
-], ids=["plain", "ef-lag0-c", "delay-sos-ef-bias", "from_sos-1out"])
+    dict(ef=([0.0, 0.0, 0.0, 1.0, 0.5], [1.0, -0.3]), lag=1),
+], ids=["plain", "ef-lag0-c", "delay-sos-ef-bias", "from_sos-1out", "ef-with-delay"])
 def test_learner_round_trip_continues_bit_for_bit(tmp_path, cfg):
     lrn = _learner(**cfg)
     n_out = lrn.network.n_outputs
