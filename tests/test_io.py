@@ -197,10 +197,6 @@ def test_foreign_and_garbage_files(tmp_path):
         Network.load(tmp_path / "missing.npz")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: rtcldl/_io.py load_npz: a plain .npy file makes np.load return an ndarray, and "
-    "'with np.load(...) as data' raises TypeError ('numpy.ndarray' object does not support "
-    "the context manager protocol) instead of a clear ValueError"))
 def test_plain_npy_file_is_refused_with_value_error(tmp_path):
     npy = tmp_path / "plain.npy"
     np.save(npy, np.ones(3))
@@ -208,9 +204,6 @@ def test_plain_npy_file_is_refused_with_value_error(tmp_path):
         Network.load(npy)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: rtcldl/_io.py load_npz: a __header__ whose JSON is not an object (e.g. '[1, 2]', "
-    "'5', 'null') raises AttributeError (header.get) instead of ValueError"))
 def test_header_that_is_not_a_json_object(tmp_path):
     for text in ("[1, 2]", "5", '"rtcldl"', "null"):
         f = tmp_path / "h.npz"
