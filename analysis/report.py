@@ -213,11 +213,13 @@ def findings(results: list[CheckResult], figs: dict[str, Any] | None = None) -> 
     if rows:
         lit = np.array([x["literal T_R=+1"] for x in rows])
         paper = np.array([x["T_R=1"] for x in rows])
-        out.append(f"Sign: T_R = -Q_R/(1 + H_R Q_R) is negative at low frequency for a positive plant, so descent "
-                   f"moves A_P with E. rtcldl's update (+E x Lambda, cosine > 0 at {int(np.sum(paper > 0))}/"
-                   f"{paper.size} swept loops) is the paper's T_R = 1 read as -T_R = 1; substituting T_R = +1 "
-                   f"literally into eq. 15 gives cosine < 0 at {int(np.sum(lit < 0))}/{lit.size} (median "
-                   f"{np.median(lit):.3f})" + (", i.e. mostly gradient ascent." if np.median(lit) < 0 else "."))
+        out.append(f"Sign: eq. 14 as printed steps along +dC/dw (dw = +eta Phi Lambda with Phi = dC/dLambda); "
+                   f"with T_R = 1 that is rtcldl's update +E x Lambda (cosine with the true descent direction > 0 "
+                   f"at {int(np.sum(paper > 0))}/{paper.size} swept loops). It descends because the true T_R = "
+                   f"-Q_R/(1 + H_R Q_R) is negative at low frequency for a positive plant: the two signs cancel, "
+                   f"so 'T_R = 1' effectively means -T_R = 1 (rtcldl's error filter models -T_R). Gradient descent "
+                   f"dw = -eta dC/dw with T_R = +1 substituted has cosine < 0 at {int(np.sum(lit < 0))}/{lit.size} "
+                   f"(median {np.median(lit):.3f})" + (", i.e. it ascends." if np.median(lit) < 0 else "."))
     s1, s2 = by.get("5-paper"), by.get("5-filter")
     if s1 and s2:
         steps = (figs or {}).get("5", {}).get("steps", {})
