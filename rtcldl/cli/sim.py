@@ -111,7 +111,8 @@ def run_sim(args: argparse.Namespace) -> int:
         track = Track.resolve(args.track)
         raster = track.rasterise(config)
     except TrackError as exc:
-        return _fail("sim", str(exc))
+        msg = str(exc)
+        return _fail("sim", msg if args.track in msg else f"{args.track}: {msg}")
     record = 1 if args.out else 10
 
     def one(mode: str):
