@@ -115,6 +115,15 @@ def test_network_round_trip(tmp_path):
     assert back.kernel_args[0].tobytes() == net.kernel_args[0].tobytes()
 
 
+def test_any_file_name_and_empty_run(tmp_path):
+    lrn = _learner()
+    lrn.save(tmp_path / "model.bin")          # no .npz appended
+    assert sorted(os.listdir(tmp_path)) == ["model.bin"]
+    back = ClosedLoopLearner.load(tmp_path / "model.bin")
+    assert back.run(np.zeros((0, 3)), np.zeros(0)).shape == (0,)
+    assert back.ticks == 0
+
+
 def test_save_overwrites_atomically_and_cleans_up_on_failure(tmp_path, monkeypatch):
     net = Network(3, [2], seed=0)
     path = tmp_path / "n.npz"

@@ -340,6 +340,14 @@ def test_output_overflow_is_a_divergence_error():
 
 # --- determinism -------------------------------------------------------------------------------
 def test_same_seed_same_actions_bit_for_bit():
+    saved = np.random.get_state()
+    try:
+        _same_seed_same_actions()
+    finally:
+        np.random.set_state(saved)
+
+
+def _same_seed_same_actions():
     rng = np.random.default_rng(0)
     P, E = rng.normal(size=(300, 3)), rng.normal(size=300) * 0.3
     a = make(seed=11, ef=EF).run(P, E)

@@ -238,7 +238,14 @@ def _train(seed, between=None):
     return np.array(ys), net.weights
 
 
-def test_same_seed_same_run_bit_for_bit():
+@pytest.fixture()
+def keep_global_rng():
+    state = np.random.get_state()
+    yield
+    np.random.set_state(state)
+
+
+def test_same_seed_same_run_bit_for_bit(keep_global_rng):
     y1, w1 = _train(5)
     y2, w2 = _train(5, between=lambda: (Network(6, [5, 4, 2], seed=5), Network(10, [3], seed=1),
                                         np.random.random(10), np.random.seed(3)))
@@ -248,7 +255,7 @@ def test_same_seed_same_run_bit_for_bit():
     assert not np.array_equal(w1[0], w3[0]) and not np.array_equal(y1, y3)
 
 
-def test_generator_is_per_instance_and_global_rng_untouched():
+def test_generator_is_per_instance_and_global_rng_untouched(keep_global_rng):
     np.random.seed(123)
     state = np.random.get_state()
     a = Network(8, [7, 3], seed=9)
