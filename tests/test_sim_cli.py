@@ -65,15 +65,22 @@ def test_sim_csv_track(tmp_path, capsys):
 
 @pytest.mark.parametrize("content", ["0,0\n1,1\n", "x,y\n0,0\nabc,1\n", "0,0\n100,0\n0,100\n100,100\n",
                                      "0,0\n1e7,0\n1e7,1e7\n"])
-def test_bad_track_file_fails_cleanly(tmp_path, content):
+def test_bad_track_file_fails_cleanly(tmp_path, capsys, content):
     p = tmp_path / "bad.csv"
     p.write_text(content)
+    assert main(["sim", "--track", str(p), "--json"]) == 1
+    cap = capsys.readouterr()
+    assert cap.out == ""
+    assert "rtcldl sim: error:" in cap.err and "bad.csv" in cap.err
+
+
+def test_bad_track_file_from_the_shell_has_no_traceback(tmp_path):
+    p = tmp_path / "bad.csv"
+    p.write_text("x,y\n0,0\nabc,1\n")
     proc = subprocess.run([sys.executable, "-m", "rtcldl.cli", "sim", "--track", str(p), "--json"],
                           capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 1
-    assert proc.stdout == ""
-    assert "rtcldl sim: error:" in proc.stderr and "bad.csv" in proc.stderr
-    assert "Traceback" not in proc.stderr
+    assert proc.returncode == 1 and proc.stdout == ""
+    assert "rtcldl sim: error:" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_unknown_track_name_fails_cleanly(capsys):
