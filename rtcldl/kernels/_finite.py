@@ -43,3 +43,16 @@ def absmax(v) -> float:
         m = max(m, a)
         nan |= math.isnan(a)
     return math.nan if nan else m
+
+
+@kernel
+def abssum(v) -> float:
+    """``sum |v|``: an upper bound of ``max |v|`` that costs one vectorised pass.
+
+    All terms are >= 0, so a NaN or inf entry cannot cancel: the result is
+    NaN or inf exactly when some entry is.
+    """
+    t = 0.0
+    for i in range(v.shape[0]):
+        t += abs(v[i])
+    return t

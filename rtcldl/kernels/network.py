@@ -6,7 +6,7 @@ that would produce a non-finite weight is detected before it is applied.
 """
 from __future__ import annotations
 
-from ._finite import absmax, all_finite, isfinite
+from ._finite import absmax, abssum, all_finite, isfinite
 from ._jit import kernel
 from ._views import view1d, view2d
 from .dense import (
@@ -181,9 +181,9 @@ def _update_is_finite(W, b, x, d, eta, eta_b) -> bool:
 @kernel
 def _step_bound(par, x, d) -> float:
     """Upper bound of ``max |change|`` of any weight or bias of a layer this update."""
-    ax = absmax(x)
+    ax = abssum(x)
     ax = 1.0 if ax <= 1.0 else ax  # written so that a NaN survives (max() may drop it)
-    return (abs(par[PAR_ETA]) + abs(par[PAR_ETA_B])) * absmax(d) * ax
+    return (abs(par[PAR_ETA]) + abs(par[PAR_ETA_B])) * abssum(d) * ax
 
 
 @kernel
