@@ -256,7 +256,11 @@ def write_report(results: list[CheckResult], figs: dict[str, Any], out_dir: str 
     from analysis import figures
 
     os.makedirs(out_dir, exist_ok=True)
-    made = figures.make_all(figs, out_dir)
+    try:
+        made = figures.make_all(figs, out_dir)
+    except ImportError as exc:  # matplotlib is optional: the tables still get written
+        print(f"[analyse] no figures: {exc}", file=sys.stderr)
+        made = []
     with open(os.path.join(out_dir, "checks.json"), "w") as fh:
         json.dump(to_json(results), fh, indent=2)
     with open(os.path.join(out_dir, "summary.md"), "w") as fh:
