@@ -125,7 +125,7 @@ def _learning(d, figs, out_dir):
     fig, a = plt.subplots(figsize=(7, 4))
     for i, ((rule, label), curve) in enumerate(sorted(d["curves"].items())):
         style = "-" if rule == "T_R=1" else "--"
-        a.semilogy(np.maximum(curve, 1e-16), style, lw=0.9, label=f"{rule}: {label}")
+        a.semilogy(np.maximum(curve, 1e-12), style, lw=0.9, label=f"{rule}: {label}")  # floor: the axis bottom
     a.axhline(0.01, color="k", lw=0.6)
     a.set_ylim(1e-12, 1e3)
     a.set_xlabel("tick")
