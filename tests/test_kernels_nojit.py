@@ -6,6 +6,7 @@ representative subset in a subprocess so that the normal suite (and CI) checks i
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -43,5 +44,5 @@ def test_kernel_tests_pass_with_jit_disabled():
                           timeout=120)
     tail = proc.stdout[-3000:] + proc.stderr[-2000:]
     assert proc.returncode == 0, tail
-    assert " passed" in proc.stdout and "failed" not in proc.stdout, tail
-    assert "no tests ran" not in proc.stdout, tail
+    assert re.search(r"\b\d+ passed", proc.stdout), tail
+    assert not re.search(r"\b\d+ (failed|error)", proc.stdout), tail
