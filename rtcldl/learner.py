@@ -205,14 +205,14 @@ class ClosedLoopLearner:
         return a
 
     def _error_array(self, error: Any) -> np.ndarray:
-        if isinstance(error, np.ndarray) and error.ndim == 1 and error.size != 1:
+        if isinstance(error, (list, tuple)) or (isinstance(error, np.ndarray) and error.ndim == 1
+                                                 and error.size != 1):
             return as_float_array(error, "error", shape=(self.network.n_outputs,), finite=False)
         return np.array([as_float(error, "error", finite=False)])
 
     def _raise_tick(self, x: np.ndarray, error: Any) -> None:
-        e = error if isinstance(error, np.ndarray) and error.ndim == 1 else None
-        e = self._error_array(error) if e is None else e
-        st = _k.learner_check(self._state, self._layout, x, np.ascontiguousarray(e, dtype=F64))
+        e = self._error_array(error)
+        st = _k.learner_check(self._state, self._layout, x, e)
         m = self.filterbank.n_channels
         if st == L.ERR_X_SHAPE:
             raise ValueError(f"predictors must have shape ({m},), got {x.shape}")

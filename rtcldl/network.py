@@ -34,8 +34,13 @@ from .kernels import PROPAGATIONS, layout as L
 __all__ = ["Network"]
 
 
-def _opt_float(v, name):
-    return None if v is None else as_float(v, name)
+def _opt_scale(v, name):
+    if v is None:
+        return None
+    v = as_float(v, name)
+    if v <= 0.0:
+        raise ValueError(f"{name} must be > 0 (or None for 1/sqrt(fan_in)), got {v}")
+    return v
 
 
 class Network:
@@ -84,7 +89,7 @@ class Network:
         acts = per_layer(activation, nl, "activation", activation_code)
         etas = per_layer(learning_rate, nl, "learning_rate", as_float)
         gains = per_layer(1.0 if input_gains is None else input_gains, nl, "input_gains", as_float)
-        scales = per_layer(init_scale, nl, "init_scale", _opt_float)
+        scales = per_layer(init_scale, nl, "init_scale", _opt_scale)
         if not isinstance(init, str):
             raise TypeError(f"init must be a str, got {type(init).__name__}")
         if init not in INITS:
@@ -195,11 +200,12 @@ class Network:
     def learn(self, error: Any) -> None:
         """Back-propagate the closed-loop ``error`` through the last forward pass and update.
 
-        ``error`` is a scalar (broadcast to every output) or an ``(n_out,)``
-        array (one error per output).  Raises ``DivergenceError`` (weights
+        ``error`` is a scalar or a length-1 array (broadcast to every output),
+        or an ``(n_out,)`` array or list (one error per output).  Raises ``DivergenceError`` (weights
         unchanged) if the update would make a weight non-finite.
         """
-        if isinstance(error, np.ndarray) and error.ndim == 1:
+        if isinstance(error, (list, tuple)) or (isinstance(error, np.ndarray) and error.ndim == 1
+                                                 and error.size != 1):
             e = as_float_array(error, "error", shape=(self.n_outputs,))
         else:
             e = np.array([as_float(error, "error")])

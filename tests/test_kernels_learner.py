@@ -300,7 +300,13 @@ def _check_no_allocation(rtsys):
         E1 = np.full((50, 1), 0.01)
         Ev = np.full((50, lrn.network.n_outputs), 0.01)
         out = np.empty(50)
-        # 50 ticks and 50 * 40 ticks per call allocate the same (the argument boxing only)
+        # 50 ticks and 50 * 40 ticks per call allocate the same (the argument boxing only).
+        # The counters are process-wide, so a stray allocation elsewhere (seen once in a
+        # full run) can land inside one window: take the best of three.  A per-tick
+        # allocation would add >= 1950 to every window.
         for mode, E in ((0, E1), (1, Ev), (2, E1), (2, Ev)):
-            assert allocs(s, lay, P, E, out, mode, 1) == allocs(s, lay, P, E, out, mode, 40)
-        assert lrn.ticks > 4 * 41 * 2 * 50 - 1 and math.isfinite(out[-1])
+            extra = [tuple(a - b for a, b in zip(allocs(s, lay, P, E, out, mode, 40),
+                                                 allocs(s, lay, P, E, out, mode, 1)))
+                     for _ in range(3)]
+            assert min(extra) == (0, 0), extra
+        assert lrn.ticks > 4 * 41 * 2 * 50 * 3 - 1 and math.isfinite(out[-1])

@@ -384,10 +384,6 @@ def test_bad_calls_on_the_owned_network_and_bank_leave_the_learner_state(busy_le
     assert_same(before, all_state(busy_learner))
 
 
-@pytest.mark.xfail(strict=True, raises=TypeError, reason=(
-    "BUG: rtcldl/learner.py ClosedLoopLearner._error_array: step(p, [0.1, 0.2, 0.3]) raises "
-    "TypeError 'error must be a real number, got list' although the docstring promises "
-    "'error : float or (n_out,) array_like' (run() accepts nested lists)"))
 def test_step_accepts_a_list_of_per_output_errors():
     a, b = make(seed=1), make(seed=1)
     for _ in range(3):
