@@ -304,7 +304,7 @@ class LearnerConfig:
         symmetric uniform with per-layer scales ``(1.0, 1.0, 0.0)``: hidden
         weights ``U[-1, 1]``, whose tanh units respond strongly to the filtered
         predictors (so the output layer learns quickly from them), and an output
-        layer that starts at **zero**.  The untrained network therefore outputs
+        layer that starts at **zero** (a scale of 0 means a zero layer).  The untrained network therefore outputs
         ``A_P = 0`` exactly: every trial starts as a reflex-only robot, whatever
         the seed, and neither the size nor the direction of the predictive
         steering is built in.  (The reference library's all-positive

@@ -43,10 +43,17 @@ def make_learner(n_predictors: int, learning_rate: float, seed: int,
         raise ValueError(f"learning_rate must be a finite number >= 0, got {learning_rate!r}")
     bank = rtcldl.FilterBank(n_channels=n_predictors, n_filters=lc.n_filters,
                              min_period=lc.min_period, max_period=lc.max_period, q=lc.q)
-    scale = list(lc.init_scale) if isinstance(lc.init_scale, tuple) else lc.init_scale
+    scales = list(lc.init_scale) if isinstance(lc.init_scale, tuple) else [lc.init_scale] * len(lc.layer_sizes)
+    # a scale of 0 means "this layer starts at zero": draw it like the others (so the
+    # seed's stream is the same), then zero it as the initial weights
+    zero = [s == 0 for s in scales]
     net = rtcldl.Network(n_inputs=bank.n_outputs, layer_sizes=list(lc.layer_sizes),
                          activation=lc.activation, learning_rate=float(learning_rate),
-                         seed=int(seed), init=lc.init, init_scale=scale, bias=False)
+                         seed=int(seed), init=lc.init,
+                         init_scale=[1.0 if z else s for s, z in zip(scales, zero)], bias=False)
+    if any(zero):
+        net.set_weights([np.zeros_like(w) if z else w for w, z in zip(net.weights, zero)],
+                        as_initial=True)
     return rtcldl.ClosedLoopLearner(bank, net, output_weights=None, error_filter=None, lag=lc.lag)
 
 
