@@ -62,6 +62,12 @@ def test_write_results(study, tmp_path):
     md, js = write_results(study, a, str(tmp_path), [], 1.0)
     text = open(md).read()
     assert text.count("| **") == len(a["claims"])
+    import re
+
+    rows = [l for l in text.splitlines() if re.match(r"\| \d+ \|", l)]
+    assert len(rows) == len(a["claims"])
+    for row in rows:  # five cells: no stray "|" from ||W|| or |E| splits a row
+        assert len(re.findall(r"(?<!\\)\|", row)) == 6, row
     import json
 
     d = json.load(open(js))

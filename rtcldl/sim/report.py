@@ -316,8 +316,12 @@ def write_results(study: dict[str, Any], analysis: dict[str, Any], out_dir: str,
         "sensor noise {noise_std} of full scale.".format(**study["config"]), "",
         "| # | claim | paper | measured | verdict |", "|---|---|---|---|---|",
     ]
+    def cell(text: str) -> str:  # a literal "|" (as in ||W||) would split a table cell
+        return str(text).replace("|", "\\|")
+
     for i, c in enumerate(claims, 1):
-        lines.append(f"| {i} | {c['claim']} | {c['paper']} | {c['measured']} | **{c['verdict']}** |")
+        lines.append(f"| {i} | {cell(c['claim'])} | {cell(c['paper'])} | {cell(c['measured'])} | "
+                     f"**{cell(c['verdict'])}** |")
     lines += ["", "## Notes", ""]
     for i, c in enumerate(claims, 1):
         if c.get("note"):
