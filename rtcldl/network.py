@@ -38,8 +38,8 @@ def _opt_scale(v, name):
     if v is None:
         return None
     v = as_float(v, name)
-    if v <= 0.0:
-        raise ValueError(f"{name} must be > 0 (or None for 1/sqrt(fan_in)), got {v}")
+    if v < 0.0:  # 0 is allowed: a layer that starts at zero
+        raise ValueError(f"{name} must be >= 0 (or None for 1/sqrt(fan_in)), got {v}")
     return v
 
 
