@@ -19,13 +19,13 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 
 from rtcldl.sim.config import LearnerConfig, SimConfig
-from rtcldl.sim.metrics import mean_abs, rms, success_step
+from rtcldl.sim.metrics import success_step
 from rtcldl.sim.track import BUILTIN_TRACKS, DEFAULT_TRACK
 
 __all__ = ["Plan", "full_plan", "quick_plan", "run_study", "trial_specs"]
