@@ -11,7 +11,8 @@ from rtcldl.sim.reproduce import Plan, run_study, trial_specs
 @pytest.fixture(scope="module")
 def study():
     plan = Plan(steps=600, repeats=2, seed_repeats=2, n_seeds=2, etas=(1e-4, 1e-2, 1e-1),
-                transfer_pairs=(("wavy", "oval"),), transfer_repeats=1, name="tiny")
+                transfer_pairs=(("wavy", "oval"),), transfer_repeats=1, name="tiny",
+                init_variants=(("positive", "uniform", (0.1, 0.1, 0.1)),))
     return run_study(plan, jobs=1)
 
 
@@ -23,7 +24,7 @@ def test_specs_cover_every_experiment():
     specs = trial_specs(Plan(repeats=2, seed_repeats=2, n_seeds=3, transfer_repeats=1,
                              transfer_pairs=(("wavy", "oval"),)))
     exps = {s["exp"] for s in specs}
-    assert exps == {"reflex", "sweep", "tracks", "seeds", "transfer"}
+    assert exps == {"reflex", "sweep", "tracks", "seeds", "transfer", "inits"}
     assert len({s["id"] for s in specs}) == len(specs)
     # every learning trial has a reflex reference on its track with its noise seed
     refs = {(s["track"], s["world_seed"]) for s in specs if s["mode"] == "reflex"}
@@ -55,6 +56,23 @@ def test_verdicts_follow_the_data(study):
     assert _claim(b, "No trial loses")["verdict"] == "not reproduced"
     assert _claim(b, "RMS falls")["verdict"] == "not reproduced"
     assert _claim(b, "Learning at eta = 1e-2")["verdict"] == "not reproduced"
+
+
+def test_init_ablation_runs_the_other_network(study):
+    a = analyse(study)
+    inits = a["summary"]["inits"]
+    assert len(inits) == 2 and "positive" in inits
+    pos = [t for t in study["trials"] if t["exp"] == "inits"]
+    base = [t for t in study["trials"] if t["exp"] == "sweep" and t["eta"] == 1e-2]
+    # same seeds, different initial weights: different trials (the override reached the learner)
+    assert {t["world_seed"] for t in pos} == {t["world_seed"] for t in base}
+    assert all(p["rms"] != b["rms"] for p, b in zip(pos, base))
+    # a non-default network's lost line does not count against the default gains
+    bad = copy.deepcopy(study)
+    for t in bad["trials"]:
+        if t["exp"] == "inits":
+            t["lost_line"] = True
+    assert _claim(analyse(bad), "No trial loses")["verdict"] == "reproduced"
 
 
 def test_write_results(study, tmp_path):

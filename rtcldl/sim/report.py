@@ -245,16 +245,18 @@ def analyse(study: dict[str, Any]) -> dict[str, Any]:
             "note": "rule: largest / smallest layer distance < 10",
         })
     # lost line / divergence
-    learners = [t for t in trials if t["mode"] != "reflex"]
-    lost = [t for t in trials if t["lost_line"]]
-    div = [t for t in trials if t["diverged"]]
+    # the initialisation ablation runs non-default networks: not part of this claim
+    base = [t for t in trials if t["exp"] != "inits"]
+    learners = [t for t in base if t["mode"] != "reflex"]
+    lost = [t for t in base if t["lost_line"]]
+    div = [t for t in base if t["diverged"]]
     lost_by_eta = {}
     for t in lost + div:
         lost_by_eta[str(t["eta"])] = lost_by_eta.get(str(t["eta"]), 0) + 1
     claims.append({
         "claim": "No trial loses the line (or diverges) at the default gains",
         "paper": "(issue requirement)",
-        "measured": f"{len(lost)} lost the line, {len(div)} diverged, of {len(trials)} trials"
+        "measured": f"{len(lost)} lost the line, {len(div)} diverged, of {len(base)} trials"
                     + (f" (by eta: {lost_by_eta})" if lost_by_eta else ""),
         "verdict": REPRODUCED if not lost and not div else NOT_REPRODUCED,
         "note": "",
@@ -278,6 +280,24 @@ def analyse(study: dict[str, Any]) -> dict[str, Any]:
             "verdict": REPRODUCED if worst < 1.0 else NOT_REPRODUCED,
             "note": "rule: every frozen trial's RMS below the reflex's on the test track",
         })
+    # initialisation ablation (not a claim of the paper: context for rows on weights)
+    inits = {}
+    lc = study["learner_config"]
+    default_label = f"default: {lc['init']} scales {tuple(lc['init_scale']) if isinstance(lc['init_scale'], list) else lc['init_scale']}"
+    groups_init = [(default_label, learn_main)] + [
+        (v, _sel(trials, exp="inits", variant=v)) for v in dict.fromkeys(
+            t["variant"] for t in trials if t["exp"] == "inits")]
+    for label, ts in groups_init:
+        if not ts:
+            continue
+        wdf = [t["wd_final"] for t in ts if "wd_final" in t]
+        inits[label] = {
+            "ratio": _q([t["rms"] / t["reflex_rms"] for t in ts if t["reflex_rms"]]),
+            "success": _q([t["success_step"] for t in ts if t["success_step"] is not None]),
+            "n_success": sum(t["success_step"] is not None for t in ts), "n": len(ts),
+            "lost_line": sum(bool(t["lost_line"]) for t in ts),
+            "wd_final": np.median(np.array(wdf), axis=0).tolist() if wdf else []}
+    summary["inits"] = inits
     summary["n_trials"] = len(trials)
     summary["n_learning_trials"] = len(learners)
     return {"claims": claims, "summary": summary}
@@ -345,6 +365,21 @@ def write_results(study: dict[str, Any], analysis: dict[str, Any], out_dir: str,
                   "| train -> test | RMS ratio to the reflex (median) | n |", "|---|---|---|"]
         for k, v in s["transfer"].items():
             lines.append(f"| {k} | {_fmt(v['median'])} | {v['n']} |")
+    if s.get("inits"):
+        lines += ["", "## Ablation: network initialisation (eta = 1e-2, track `%s`)" % plan["track"], "",
+                  "| initialisation | RMS ratio median [q25, q75] | success steps median | succeeded | "
+                  "lost line | final weight distance per layer |", "|---|---|---|---|---|---|"]
+        for k, v in s["inits"].items():
+            lines.append(f"| {cell(k)} | {_fmt(v['ratio']['median'])} [{_fmt(v['ratio']['q25'])}, "
+                         f"{_fmt(v['ratio']['q75'])}] | {_fmt(v['success']['median'], 4)} | "
+                         f"{v['n_success']}/{v['n']} | {v['lost_line']} | "
+                         + ", ".join(_fmt(x) for x in v["wd_final"]) + " |")
+        lines += ["", "Reading guide: with smaller hidden weights (the all-positive and small-hidden "
+                  "rows) the hidden layers move further from their initial values, but the output "
+                  "layer learns from weaker hidden activity, so learning is slower; compare the "
+                  "success steps and ratios with the default's. A small random output layer learns "
+                  "about as the default does, which differs in starting as the exact reflex robot "
+                  "(A_P = 0) whatever the seed."]
     lines += ["", "## Figures", ""] + [f"- `{os.path.basename(f)}`" for f in figures] + [""]
     md = os.path.join(out_dir, "results.md")
     with open(md, "w", encoding="utf-8") as fh:

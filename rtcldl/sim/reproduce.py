@@ -8,7 +8,9 @@ uses world seed ``r`` (sensor noise) and network seed ``r`` unless stated):
               are the ``main`` learning trials,
 ``seeds``     network seeds 0-4 at eta = 1e-2, each over the same noise seeds (Fig. box A),
 ``tracks``    reflex and learning at eta = 1e-2 on every built-in track,
-``transfer``  learn on one built-in track, then run frozen on another.
+``transfer``  learn on one built-in track, then run frozen on another,
+``inits``     learning at eta = 1e-2 with other network initialisations (an ablation
+              that shows why the default init was chosen).
 
 :func:`run_study` runs a :class:`Plan` on a process pool ("spawn": safe on
 every platform) and returns a JSON-friendly dict; :mod:`rtcldl.sim.report`
@@ -32,6 +34,12 @@ __all__ = ["Plan", "full_plan", "quick_plan", "run_study", "trial_specs"]
 
 SWEEP_ETAS = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
 MAIN_ETA = 1e-2
+#: (label, init, per-layer scales; 0 = a zero layer) compared with the default in ``inits``
+INIT_VARIANTS: tuple[tuple[str, str, tuple[float, ...]], ...] = (
+    ("all-positive U[0, 0.1] (reference-style)", "uniform", (0.1, 0.1, 0.1)),
+    ("small hidden U[-0.3, 0.3], zero output", "uniform_symmetric", (0.3, 0.3, 0.0)),
+    ("U[-1, 1] hidden, random output U[-0.01, 0.01]", "uniform_symmetric", (1.0, 1.0, 0.01)),
+)
 
 
 @dataclass(frozen=True)
@@ -64,6 +72,7 @@ class Plan:
         (a, b) for a in BUILTIN_TRACKS for b in BUILTIN_TRACKS if a != b)
     transfer_repeats: int = 5
     etas: tuple[float, ...] = SWEEP_ETAS
+    init_variants: tuple[tuple[str, str, tuple[float, ...]], ...] = INIT_VARIANTS
     track: str = DEFAULT_TRACK
     tracks: tuple[str, ...] = BUILTIN_TRACKS
     record_every: int = 25
@@ -78,7 +87,8 @@ def full_plan() -> Plan:
 def quick_plan() -> Plan:
     """A first look in well under 30 s: 3 repeats of shorter trials."""
     return Plan(steps=3000, repeats=3, seed_repeats=2, transfer_pairs=(("wavy", "twisty"),
-                ("twisty", "wavy")), transfer_repeats=1, name="quick")
+                ("twisty", "wavy")), transfer_repeats=1, init_variants=INIT_VARIANTS[:1],
+                name="quick")
 
 
 def trial_specs(plan: Plan) -> list[dict[str, Any]]:
@@ -121,6 +131,10 @@ def trial_specs(plan: Plan) -> list[dict[str, Any]]:
         for r in range(plan.transfer_repeats):
             add(exp="transfer", track=test, train_track=train, mode="frozen", eta=MAIN_ETA,
                 world_seed=r, net_seed=r)
+    for label, init, scale in plan.init_variants:
+        for r in range(plan.repeats):
+            add(exp="inits", variant=label, init=init, init_scale=tuple(scale), track=plan.track,
+                mode="learn", eta=MAIN_ETA, world_seed=r, net_seed=r)
     return specs
 
 
@@ -145,6 +159,8 @@ def _run_spec(job: tuple[dict[str, Any], SimConfig, LearnerConfig]) -> dict[str,
     from rtcldl.sim.trial import make_learner, run_trial
 
     spec, config, lconfig = job
+    if "init" in spec:
+        lconfig = dataclasses.replace(lconfig, init=spec["init"], init_scale=spec["init_scale"])
     t0 = time.perf_counter()
     out: dict[str, Any] = {k: v for k, v in spec.items() if k != "keep"}
     learner = None
@@ -167,6 +183,8 @@ def _run_spec(job: tuple[dict[str, Any], SimConfig, LearnerConfig]) -> dict[str,
         out["error"] = res.error.astype(np.float32)
     if "pose" in keep:
         out["pose"] = res.pose.astype(np.float32)
+    if learner is not None and len(res.wd_steps):
+        out["wd_final"] = res.weight_distance[-1]
     if "wd" in keep and learner is not None:
         out["wd_steps"] = res.wd_steps
         out["wd"] = res.weight_distance
