@@ -379,7 +379,8 @@ def write_results(study: dict[str, Any], analysis: dict[str, Any], out_dir: str,
                   "layer learns from weaker hidden activity, so learning is slower; compare the "
                   "success steps and ratios with the default's. A small random output layer learns "
                   "about as the default does, which differs in starting as the exact reflex robot "
-                  "(A_P = 0) whatever the seed."]
+                  "(A_P = 0) whatever the seed. A layer initialised at zero reports its absolute "
+                  "distance ||W|| (there is no ||W0|| to divide by)."]
     lines += ["", "## Figures", ""] + [f"- `{os.path.basename(f)}`" for f in figures] + [""]
     md = os.path.join(out_dir, "results.md")
     with open(md, "w", encoding="utf-8") as fh:
