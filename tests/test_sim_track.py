@@ -61,6 +61,7 @@ def test_csv_track_loads_with_header_and_comments(tmp_path):
     ("0,0\n100,0\n", "at least 3"),
     ("0,0\n10,0\n10,10\n", "at least 100"),
     ("0,0\n100,0\n0,100\n100,100\n", "crosses itself"),  # a bow tie
+    ("0,0\n1e7,0\n1e7,1e7\n", "at most"),  # metres typed as cm, say
     ("0,0\nnan,1\n5,5\n", "NaN"),
     ("x,y\n", "no 'x,y' rows"),
     ("", "no 'x,y' rows"),
@@ -103,3 +104,10 @@ def test_straight_track_and_bad_arguments():
 def test_distance_to_centreline():
     s = Track.straight(300.0)
     assert s.distance([[150.0, 2.5], [10.0, -1.0]]) == pytest.approx([2.5, 1.0], abs=0.01)
+
+
+def test_oversized_raster_is_refused_before_allocating():
+    phi = np.linspace(0, 2 * np.pi, 400, endpoint=False)
+    big = Track(np.column_stack((1500 * np.cos(phi), 1500 * np.sin(phi))))  # 94 m of line
+    with pytest.raises(TrackError, match="raster would be"):
+        big.rasterise(SimConfig())

@@ -26,6 +26,8 @@ class TrackError(ValueError):
 
 #: Shortest usable loop (cm): the robot's sensor array spans about 20 cm.
 MIN_PERIMETER = 100.0
+#: Longest accepted line (cm); checked before resampling, which allocates a point per 0.5 cm.
+MAX_LENGTH = 20000.0
 _RESAMPLE_STEP = 0.5  # cm between centreline points after resampling
 _SUPERSAMPLE = 4  # drawing resolution / raster resolution
 
@@ -167,6 +169,9 @@ class Track:
         length = float(seg.sum())
         if length < MIN_PERIMETER:
             raise TrackError(f"track is {length:.1f} cm long; at least {MIN_PERIMETER:g} cm is needed")
+        if length > MAX_LENGTH:
+            raise TrackError(f"track is {length:.4g} cm long; at most {MAX_LENGTH:g} cm is supported "
+                             "(coordinates are in cm)")
         self.closed = bool(closed)
         self.name = str(name)
         self.points = _resample(pts, self.closed, _RESAMPLE_STEP)
