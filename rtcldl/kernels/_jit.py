@@ -12,10 +12,19 @@ from numba import njit
 FASTMATH: frozenset[str] = frozenset({"nsz", "arcp", "contract", "afn", "reassoc"})
 
 
-def kernel(fn):
+def kernel(fn=None, *, inline: bool = False):
     """Compile ``fn`` as an rtcldl kernel: nopython, cached, shared flags.
 
-    ``nogil`` is left off: releasing the GIL costs ~60 ns per call from Python,
-    which is 5 % of a tick, and the kernels are meant for one control thread.
+    ``inline=True`` inlines the kernel into its callers at numba's IR level
+    (``inline="always"``).  It is for small branchy helpers: LLVM did not
+    inline the divergence check, whose call (arrays passed as bundles of
+    fields, an exception flag checked on return) measured ~90 ns per layer
+    against ~10 ns inlined.  Loop kernels stay out-of-line: inlining them at IR
+    level made the forward pass twice as slow (measured).  ``nogil`` is left
+    off: releasing the GIL costs ~60 ns per call from Python, and the kernels
+    are meant for one control thread.
     """
-    return njit(cache=True, fastmath=set(FASTMATH))(fn)
+    opts = dict(cache=True, fastmath=set(FASTMATH), inline="always" if inline else "never")
+    if fn is None:
+        return lambda f: njit(**opts)(f)
+    return njit(**opts)(fn)

@@ -178,7 +178,7 @@ def _update_is_finite(W, b, x, d, eta, eta_b) -> bool:
     return True
 
 
-@kernel
+@kernel(inline=True)
 def _step_bound(par, x, d) -> float:
     """Upper bound of ``max |change|`` of any weight or bias of a layer this update."""
     ax = abssum(x)
@@ -187,6 +187,19 @@ def _step_bound(par, x, d) -> float:
 
 
 @kernel
+def _tighten_and_check(W, b, x, d, par, step) -> bool:
+    """The rare path of ``_layer_update_safe``: recompute ``max |W|``, then check exactly."""
+    wmax = absmax(b)
+    for j in range(W.shape[0]):
+        wj = absmax(W[j])
+        wmax = wj if not wj <= wmax else wmax
+    par[PAR_WBOUND] = wmax
+    if wmax + step <= _SAFE:
+        return True
+    return _update_is_finite(W, b, x, d, par[PAR_ETA], par[PAR_ETA_B])
+
+
+@kernel(inline=True)
 def _layer_update_safe(W, b, x, d, par) -> bool:
     """True if this layer's update keeps every weight finite.
 
@@ -200,14 +213,7 @@ def _layer_update_safe(W, b, x, d, par) -> bool:
         return False
     if par[PAR_WBOUND] + step <= _SAFE:
         return True
-    wmax = absmax(b)
-    for j in range(W.shape[0]):
-        wj = absmax(W[j])
-        wmax = wj if not wj <= wmax else wmax
-    par[PAR_WBOUND] = wmax
-    if wmax + step <= _SAFE:
-        return True
-    return _update_is_finite(W, b, x, d, par[PAR_ETA], par[PAR_ETA_B])
+    return _tighten_and_check(W, b, x, d, par, step)
 
 
 @kernel
