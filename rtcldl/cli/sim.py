@@ -82,7 +82,7 @@ def register(subparsers: Any) -> None:
     r.add_argument("--jobs", type=_positive_int, default=2, metavar="N",
                    help="worker processes (default: 2)")
     r.add_argument("--steps", type=_positive_int, default=None,
-                   help="steps per trial (default: 5000; 3000 with --quick)")
+                   help="steps per trial (default: 10000; 3000 with --quick)")
     r.add_argument("--repeats", type=_positive_int, default=None,
                    help="repeats per condition (default: 10; 3 with --quick)")
     r.add_argument("--docs-figure", metavar="PNG",

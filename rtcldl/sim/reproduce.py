@@ -64,7 +64,7 @@ class Plan:
         The learning-rate sweep.
     """
 
-    steps: int = 5000
+    steps: int = 10000
     repeats: int = 10
     seed_repeats: int = 10
     n_seeds: int = 5
@@ -80,7 +80,12 @@ class Plan:
 
 
 def full_plan() -> Plan:
-    """The paper's protocol: 10 repeats per condition, 5000-step trials (250 s, ~15 laps)."""
+    """The paper's protocol: 10 repeats per condition, 10000-step trials (500 s, ~30 laps).
+
+    The paper ran "trials of 1000+ steps".  At eta = 1e-3 learning needs up to
+    ~7300 steps to meet the success condition, so 5000-step trials ended one
+    of fifty eta >= 1e-3 trials before it could; 10000 steps let every trial
+    show whether it converges (the full study still takes ~25 s on 2 cores)."""
     return Plan()
 
 
