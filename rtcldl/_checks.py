@@ -69,3 +69,18 @@ def per_layer(value: Any, n: int, name: str, convert) -> list:
     if len(items) != n:
         raise ValueError(f"{name} must be one value or {n} values (one per layer), got {len(items)}")
     return [convert(v, f"{name}[{i}]") for i, v in enumerate(items)]
+
+
+def as_sos(value: Any, name: str) -> np.ndarray:
+    """Check an SOS array (``(n, 6)``, scipy layout) and normalise every row to ``a0 = 1``."""
+    sos = as_float_array(value, name, ndim=2)
+    if sos.shape[1] != 6 or sos.shape[0] < 1:
+        raise ValueError(f"{name} must have shape (n_sections, 6), got {sos.shape}")
+    if np.any(sos[:, 3] == 0.0):
+        raise ValueError(f"{name}: a0 (column 3) must be non-zero in every row")
+    return np.ascontiguousarray(sos / sos[:, 3:4])
+
+
+def pole_magnitudes(sos: np.ndarray) -> np.ndarray:
+    """Largest pole magnitude of each SOS row."""
+    return np.array([np.max(np.abs(np.roots(row[3:])), initial=0.0) for row in sos])

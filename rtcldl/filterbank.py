@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from . import kernels as _k
-from ._checks import as_float, as_float_array, as_int
+from ._checks import as_float, as_float_array, as_int, as_sos, pole_magnitudes
 from .kernels import layout as L
 
 __all__ = ["FilterBank", "lowpass_sos", "bank_frequencies"]
@@ -120,16 +120,11 @@ class FilterBank:
         the unit circle is refused.
         """
         n_channels = as_int(n_channels, "n_channels", 1)
-        sos = as_float_array(sos, "sos", ndim=2)
-        if sos.shape[1] != 6 or sos.shape[0] < 1:
-            raise ValueError(f"sos must have shape (n_filters, 6), got {sos.shape}")
-        if np.any(sos[:, 3] == 0.0):
-            raise ValueError("sos: a0 (column 3) must be non-zero in every row")
-        sos = sos / sos[:, 3:4]
-        for k, row in enumerate(sos):
-            poles = np.roots(row[3:])
-            if poles.size and np.max(np.abs(poles)) > 1.0:
-                raise ValueError(f"sos row {k} is unstable (pole magnitude {np.max(np.abs(poles)):.6g} > 1)")
+        sos = as_sos(sos, "sos")
+        # Poles on the unit circle are allowed: a bank may integrate on purpose.
+        for k, mag in enumerate(pole_magnitudes(sos)):
+            if mag > 1.0:
+                raise ValueError(f"sos row {k} is unstable (pole magnitude {mag:.6g} > 1)")
         self = cls.__new__(cls)
         self._setup(L.KIND_IIR, n_channels, sos,
                     {"type": "sos", "n_channels": n_channels, "sos": sos.tolist()})

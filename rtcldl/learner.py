@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import kernels as _k
-from ._checks import F64, as_float, as_float_array, as_int
+from ._checks import F64, as_float, as_float_array, as_int, as_sos, pole_magnitudes
 from ._io import load_npz, require, save_npz
 from .errors import DivergenceError
 from .filterbank import FilterBank
@@ -71,16 +71,12 @@ def error_filter_sos(error_filter: Any) -> np.ndarray:
             sections.append(np.array([[0.0, 1.0, 0.0, 1.0, 0.0, 0.0]]))
         sos = np.vstack(sections)
     else:
-        sos = as_float_array(error_filter, "error_filter", ndim=2)
-        if sos.shape[1] != 6 or sos.shape[0] < 1:
-            raise ValueError(f"error_filter SOS must have shape (n_sections, 6), got {sos.shape}")
-        if np.any(sos[:, 3] == 0.0):
-            raise ValueError("error_filter SOS: a0 (column 3) must be non-zero")
-        sos = sos / sos[:, 3:4]
+        sos = as_sos(error_filter, "error_filter")
     sos = np.ascontiguousarray(sos, dtype=F64)
-    poles = np.concatenate([np.roots(r[3:]) for r in sos]) if len(sos) else np.array([])
-    if poles.size and np.max(np.abs(poles)) >= 1.0:
-        raise ValueError(f"error_filter is not stable (pole magnitude {np.max(np.abs(poles)):.6g})")
+    # Strictly inside: a marginal error filter would let E's history grow without bound.
+    mag = float(np.max(pole_magnitudes(sos)))
+    if mag >= 1.0:
+        raise ValueError(f"error_filter is not stable (pole magnitude {mag:.6g})")
     return sos
 
 
