@@ -39,6 +39,18 @@ from .network import (
     network_learn_stored, network_output, network_propagate, network_run,
 )
 
+# Before any kernel is called (numba loads caches lazily, on first call).
+from pathlib import Path as _Path
+
+from . import _cachestamp
+
+try:
+    _cache_dir = learner_tick._cache._cache_path  # numba internals: best effort
+except AttributeError:  # pragma: no cover - a numba without this attribute
+    _cache_dir = None
+_cachestamp.refresh(_Path(__file__).parent, _cache_dir)
+del _Path, _cache_dir
+
 ACTIVATIONS = {
     "tanh": layout.ACT_TANH,
     "sigmoid_centered": layout.ACT_SIGMOID_CENTERED,
