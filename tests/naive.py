@@ -8,7 +8,6 @@ offset arithmetic with the library.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np

@@ -2,10 +2,8 @@
 with a clear message; the write is atomic (temporary file, then rename)."""
 from __future__ import annotations
 
-import io
 import json
 import os
-import zipfile
 
 import numpy as np
 import pytest

@@ -14,7 +14,7 @@ import pytest
 from numba import njit
 
 from naive import (
-    ACT_NAMES, CODE_OF, naive_activate, naive_activate_derivative, naive_backprop_deltas,
+    ACT_NAMES, naive_activate, naive_activate_derivative, naive_backprop_deltas,
     naive_bias_update, naive_delay_bank_step, naive_dense_forward, naive_dense_update,
     naive_local_deltas, naive_output_deltas, naive_sos_bank_step, naive_sos_filter_step, ulp_diff,
 )

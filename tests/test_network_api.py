@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import rtcldl
 from naive import assert_same, snapshot
 from rtcldl import DivergenceError, Network
 

@@ -11,7 +11,8 @@ Layers of kernels
 Primitives (arrays in, arrays out):
     ``sos_bank_step``, ``delay_bank_step``, ``sos_filter_step``,
     ``activate``, ``activate_derivative``, ``dense_forward``, ``output_deltas``,
-    ``backprop_deltas``, ``local_deltas``, ``dense_update``, ``bias_update``.
+    ``backprop_deltas``, ``local_deltas``, ``dense_update``, ``bias_update``,
+    ``backprop_update``/``local_update`` (deltas and update in one pass).
 Object kernels (``state, layout`` first; one-tick and batch entry points):
     filter bank: ``bank_step``, ``bank_output``, ``bank_run``;
     network: ``network_forward``, ``network_output``, ``network_propagate``,
@@ -25,7 +26,8 @@ from . import layout
 from ._jit import FASTMATH, kernel
 from .activations import activate, activate_derivative
 from .dense import (
-    backprop_deltas, bias_update, dense_forward, dense_update, local_deltas, output_deltas,
+    backprop_deltas, backprop_update, bias_update, dense_forward, dense_update, local_deltas,
+    local_update, output_deltas,
 )
 from .filterbank import (
     bank_check, bank_output, bank_run, bank_step, delay_bank_step, sos_bank_step,
@@ -34,9 +36,10 @@ from .learner import (
     learner_check, learner_clear_status, learner_parts, learner_run, learner_status,
     learner_tick, learner_tick_vec, sos_filter_step,
 )
+from .learn import network_learn, network_learn_stored, network_run
 from .network import (
-    layer_input, layer_views, network_apply, network_error, network_forward, network_learn,
-    network_learn_stored, network_output, network_propagate, network_run,
+    layer_input, layer_views, network_apply, network_error, network_forward, network_output,
+    network_propagate,
 )
 
 # Before any kernel is called (numba loads caches lazily, on first call).
@@ -63,7 +66,7 @@ __all__ = [
     "FASTMATH", "kernel", "layout", "ACTIVATIONS", "PROPAGATIONS",
     "activate", "activate_derivative",
     "dense_forward", "output_deltas", "backprop_deltas", "local_deltas", "dense_update",
-    "bias_update",
+    "bias_update", "backprop_update", "local_update",
     "sos_bank_step", "delay_bank_step", "bank_check", "bank_step", "bank_output", "bank_run",
     "layer_views", "layer_input", "network_forward", "network_output", "network_error",
     "network_propagate", "network_apply", "network_learn", "network_learn_stored",

@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 
 from ._jit import kernel
-from .layout import ACT_LINEAR, ACT_RELU, ACT_SIGMOID_CENTERED, ACT_TANH
+from .layout import ACT_LINEAR, ACT_SIGMOID_CENTERED, ACT_TANH
 
 
 @kernel

@@ -77,3 +77,41 @@ def bias_update(b, d, eta_b):
     """``b += eta_b * d`` in place."""
     for j in range(b.shape[0]):
         b[j] += eta_b * d[j]
+
+
+@kernel
+def backprop_update(W, x, d_next, eta, act, s, y, d):
+    """``backprop_deltas`` and ``dense_update`` of ``W`` in one pass over ``W``.
+
+    ``d`` (the deltas of the layer below) is computed from ``W`` *before* its
+    update, element by element, so the result equals running the two kernels
+    one after the other, bit for bit.
+    """
+    n_next, n = W.shape
+    for j in range(n):
+        d[j] = 0.0
+    for k in range(n_next):
+        dk = d_next[k]
+        c = eta * dk
+        for j in range(n):
+            w = W[k, j]
+            d[j] += w * dk
+            W[k, j] = w + c * x[j]
+    for j in range(n):
+        d[j] *= activate_derivative(act, s[j], y[j])
+
+
+@kernel
+def local_update(W, x, d_next, eta, e_global, act, s, y, d):
+    """``local_deltas`` and ``dense_update`` of ``W`` in one pass over ``W``."""
+    n_next, n = W.shape
+    for j in range(n):
+        d[j] = 0.0
+    for k in range(n_next):
+        c = eta * d_next[k]
+        for j in range(n):
+            w = W[k, j]
+            d[j] += w
+            W[k, j] = w + c * x[j]
+    for j in range(n):
+        d[j] *= e_global * activate_derivative(act, s[j], y[j])

@@ -25,7 +25,8 @@ from .layout import (
     LRN_LOFF_BANK, LRN_LOFF_NET, LRN_NOUT, LRN_NSEC, LRN_OFF_BANK, LRN_OFF_C, LRN_OFF_EFCOEF,
     LRN_OFF_EFSTATE, LRN_OFF_FLAGS, LRN_OFF_NET, NS_HAS_FORWARD, OK,
 )
-from .network import _error, _forward, _output, network_learn_stored
+from .learn import network_learn_stored
+from .network import _error, _forward, _output
 
 
 @kernel

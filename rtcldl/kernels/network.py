@@ -13,7 +13,7 @@ from .dense import (
     backprop_deltas, bias_update, dense_forward, dense_update, local_deltas, output_deltas,
 )
 from .layout import (
-    ERR_DIVERGED, ERR_E_NONFINITE, ERR_E_SHAPE, ERR_NO_FORWARD, ERR_OUTPUT_NONFINITE,
+    ERR_DIVERGED, ERR_E_NONFINITE, ERR_NO_FORWARD, ERR_OUTPUT_NONFINITE,
     ERR_X_NONFINITE, ERR_X_SHAPE, LAY_ACT, LAY_BIAS, LAY_M, LAY_N, LAY_OFF_B, LAY_OFF_D,
     LAY_OFF_PAR, LAY_OFF_S, LAY_OFF_W, LAY_OFF_Y, LAYER_REC, NET_HDR, NET_NIN, NET_NLAYERS,
     NET_NOUT, NET_OFF_ERR, NET_OFF_INPUT, NET_PROP, NS_HAS_FORWARD, NS_UPDATES, OK, PAR_ETA,
@@ -237,47 +237,3 @@ def network_apply(state, layout) -> int:
         par[PAR_WBOUND] += par[PAR_STEP]
     state[NS_UPDATES] += 1.0
     return OK
-
-
-@kernel
-def network_learn_stored(state, layout) -> int:
-    """Propagate the error already in the error slot, then update (see ``network_learn``)."""
-    st = network_propagate(state, layout)
-    if st != OK:
-        return st
-    return network_apply(state, layout)
-
-
-@kernel
-def network_learn(state, layout, e) -> int:
-    """One learning step from closed-loop error ``e`` against the last forward pass.
-
-    ``e`` has length 1 (broadcast to every output) or ``n_out``.  Returns
-    ``OK``, ``ERR_E_SHAPE``, ``ERR_E_NONFINITE``, ``ERR_NO_FORWARD`` (nothing
-    written) or ``ERR_DIVERGED + l`` (deltas written, weights unchanged).
-    """
-    n_out = layout[NET_NOUT]
-    if e.shape[0] != 1 and e.shape[0] != n_out:
-        return ERR_E_SHAPE
-    if not all_finite(e):
-        return ERR_E_NONFINITE
-    if state[NS_HAS_FORWARD] == 0.0:
-        return ERR_NO_FORWARD
-    slot = _error(state, layout)
-    for k in range(n_out):
-        slot[k] = e[0] if e.shape[0] == 1 else e[k]
-    return network_learn_stored(state, layout)
-
-
-@kernel
-def network_run(state, layout, U, E, Y) -> int:
-    """Batch: for each row t, learn from ``E[t]`` (lag 1, skipped before the first
-    forward pass) then forward ``U[t]`` into ``Y[t]``.  Returns rows completed."""
-    for t in range(U.shape[0]):
-        if state[NS_HAS_FORWARD] != 0.0:
-            if network_learn(state, layout, E[t]) != OK:
-                return t
-        if network_forward(state, layout, U[t]) != OK:
-            return t
-        Y[t, :] = _output(state, layout)
-    return U.shape[0]

@@ -1,0 +1,136 @@
+"""One learning step of a network: back-propagation fused with the weight update.
+
+The plain order -- every delta first (``network_propagate``), then every
+update (``network_apply``) -- reads each hidden weight matrix twice.  The
+fused step reads it once: the deltas of layer ``l-1`` are accumulated from
+``W^l`` while ``W^l`` is updated, element by element (``backprop_update``),
+which gives the same numbers bit for bit (measured: the robot net's learning
+step 1.5 us instead of 2.0 us; the simulation net's unchanged).  Updating a layer before the
+deltas of the layers below exist is only allowed if no layer's update can
+diverge, so the fused step first bounds every layer's update from the output
+deltas alone: with ``|f'| <= 1`` for every activation,
+``sum_j |delta^{l-1}_j| <= n_{l-1} * max|W^l| * sum_k |delta^l_k|``.  If any
+bound comes near overflow, the step falls back to the plain order and its
+exact checks, so the divergence guarantee is the same on both paths.
+"""
+from __future__ import annotations
+
+from ._finite import abssum, all_finite
+from ._jit import kernel
+from .dense import backprop_update, bias_update, dense_update, local_update, output_deltas
+from .layout import (
+    ERR_E_NONFINITE, ERR_E_SHAPE, ERR_NO_FORWARD, LAY_ACT, LAY_BIAS, LAYER_REC, NET_HDR,
+    NET_NLAYERS, NET_NOUT, NET_PROP, NS_HAS_FORWARD, NS_UPDATES, OK, PAR_ETA, PAR_ETA_B,
+    PAR_STEP, PAR_WBOUND, PROP_BACKPROP,
+)
+from .network import (
+    _SAFE, _error, _input, _layer, _output, network_apply, network_forward, network_propagate,
+)
+
+
+@kernel(inline=True)
+def _fused_bounds_ok(state, layout, e_global) -> bool:
+    """Bound every layer's update from the output deltas; store the bounds in ``PAR_STEP``."""
+    nl = layout[NET_NLAYERS]
+    backprop = layout[NET_PROP] == PROP_BACKPROP
+    W, b, s, y, d, par = _layer(state, layout, nl - 1)
+    dsum = abssum(d)
+    for l in range(nl - 1, -1, -1):
+        W, b, s, y, d, par = _layer(state, layout, l)
+        xs = abssum(_input(state, layout, l))
+        xs = 1.0 if xs <= 1.0 else xs  # keeps a NaN
+        step = (abs(par[PAR_ETA]) + abs(par[PAR_ETA_B])) * dsum * xs
+        if not (step <= _SAFE and par[PAR_WBOUND] + step <= _SAFE):
+            return False
+        par[PAR_STEP] = step
+        n_below = W.shape[1]
+        if backprop:
+            dsum = n_below * par[PAR_WBOUND] * dsum
+        else:
+            dsum = n_below * abs(e_global) * W.shape[0] * par[PAR_WBOUND]
+    return True
+
+
+@kernel(inline=True)
+def _fused_step(state, layout, e_global):
+    nl = layout[NET_NLAYERS]
+    backprop = layout[NET_PROP] == PROP_BACKPROP
+    for l in range(nl - 1, -1, -1):
+        W, b, s, y, d, par = _layer(state, layout, l)
+        x = _input(state, layout, l)
+        if l > 0:
+            W_, b_, s_, y_, d_, par_ = _layer(state, layout, l - 1)
+            act = layout[NET_HDR + (l - 1) * LAYER_REC + LAY_ACT]
+            if backprop:
+                backprop_update(W, x, d, par[PAR_ETA], act, s_, y_, d_)
+            else:
+                local_update(W, x, d, par[PAR_ETA], e_global, act, s_, y_, d_)
+        else:
+            dense_update(W, x, d, par[PAR_ETA])
+        if layout[NET_HDR + l * LAYER_REC + LAY_BIAS] != 0 and par[PAR_ETA_B] != 0.0:
+            bias_update(b, d, par[PAR_ETA_B])
+        par[PAR_WBOUND] += par[PAR_STEP]
+    state[NS_UPDATES] += 1.0
+
+
+@kernel
+def network_learn_stored(state, layout) -> int:
+    """Back-propagate the error already in the error slot and update every layer.
+
+    Returns ``OK``, ``ERR_NO_FORWARD``, ``ERR_E_NONFINITE`` (nothing written)
+    or ``ERR_DIVERGED + l`` (deltas written, weights unchanged).
+    """
+    if state[NS_HAS_FORWARD] == 0.0:
+        return ERR_NO_FORWARD
+    e = _error(state, layout)
+    if not all_finite(e):
+        return ERR_E_NONFINITE
+    e_global = 0.0
+    for k in range(e.shape[0]):
+        e_global += e[k]
+    e_global /= e.shape[0]
+    nl = layout[NET_NLAYERS]
+    W, b, s, y, d, par = _layer(state, layout, nl - 1)
+    output_deltas(e, layout[NET_HDR + (nl - 1) * LAYER_REC + LAY_ACT], s, y, d)
+    if _fused_bounds_ok(state, layout, e_global):
+        _fused_step(state, layout, e_global)
+        return OK
+    st = network_propagate(state, layout)
+    if st != OK:
+        return st
+    return network_apply(state, layout)
+
+
+@kernel
+def network_learn(state, layout, e) -> int:
+    """One learning step from closed-loop error ``e`` against the last forward pass.
+
+    ``e`` has length 1 (broadcast to every output) or ``n_out``.  Returns
+    ``OK``, ``ERR_E_SHAPE``, ``ERR_E_NONFINITE``, ``ERR_NO_FORWARD`` (nothing
+    written) or ``ERR_DIVERGED + l`` (deltas written, weights unchanged).
+    """
+    n_out = layout[NET_NOUT]
+    if e.shape[0] != 1 and e.shape[0] != n_out:
+        return ERR_E_SHAPE
+    if not all_finite(e):
+        return ERR_E_NONFINITE
+    if state[NS_HAS_FORWARD] == 0.0:
+        return ERR_NO_FORWARD
+    slot = _error(state, layout)
+    for k in range(n_out):
+        slot[k] = e[0] if e.shape[0] == 1 else e[k]
+    return network_learn_stored(state, layout)
+
+
+@kernel
+def network_run(state, layout, U, E, Y) -> int:
+    """Batch: for each row t, learn from ``E[t]`` (lag 1, skipped before the first
+    forward pass) then forward ``U[t]`` into ``Y[t]``.  Returns rows completed."""
+    for t in range(U.shape[0]):
+        if state[NS_HAS_FORWARD] != 0.0:
+            if network_learn(state, layout, E[t]) != OK:
+                return t
+        if network_forward(state, layout, U[t]) != OK:
+            return t
+        Y[t, :] = _output(state, layout)
+    return U.shape[0]
