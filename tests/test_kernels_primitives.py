@@ -8,6 +8,8 @@ Element-wise work without sums (updates, output deltas, filter steps) must match
 """
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 import pytest
@@ -49,8 +51,8 @@ def test_activate_matches_naive(name):
         assert K.activate(code, -np.inf) == -lim and K.activate(code, np.inf) == lim
         assert K.activate(code, -1e308) == -lim and K.activate(code, 1e308) == lim
     if name == "tanh":
-        # expm1(2s) / (expm1(2s) + 2) instead of libm tanh: within 2 ulp (plus the +-1 limits).
-        assert ulp_diff(got, want) <= 2.0
+        # rtcldl's own vectorisable tanh (kernels/activations.py): within 3 ulp of numpy's.
+        assert ulp_diff(got, want) <= 3.0
     elif name == "sigmoid_centered":
         # exp may differ from NumPy's by an ulp (fastmath "afn"), and the subtraction of 0.5
         # cancels digits near s = 0: compare absolutely, 2 ulp of 0.5.
@@ -286,3 +288,17 @@ def test_fastmath_flags_keep_nan_inf_semantics():
         for fn in (K.dense_forward, K.network_forward, K.learner_tick, K.bank_step):
             assert fn.targetoptions.get("fastmath") == set(K.FASTMATH)
             assert fn._cache.__class__.__name__ != "NullCache"  # cache=True
+
+
+def test_tanh_dense_grid_within_3_ulp_and_exact_special_values():
+    from rtcldl.kernels.activations import tanh_
+    x = np.concatenate([np.linspace(-30, 30, 60001), np.logspace(-300, 1.5, 3000),
+                        -np.logspace(-300, 1.5, 3000), [-9.5301, 1e-320, 22.0, 44.0, 1e300]])
+    got = np.array([tanh_(v) for v in x])
+    want = np.tanh(x)
+    assert ulp_diff(got, want) <= 3.0
+    assert tanh_(0.0) == 0.0 and math.copysign(1.0, tanh_(-0.0)) == -1.0
+    assert tanh_(np.inf) == 1.0 and tanh_(-np.inf) == -1.0 and math.isnan(tanh_(np.nan))
+    assert np.all(got[x > 19.1] == 1.0) and np.all(got[x < -19.1] == -1.0)
+    pos = np.linspace(0.0, 30.0, 3001)
+    np.testing.assert_array_equal([tanh_(-v) for v in pos], [-tanh_(v) for v in pos])  # odd

@@ -24,7 +24,11 @@ def kernel(fn=None, *, inline: bool = False):
     off: releasing the GIL costs ~60 ns per call from Python, and the kernels
     are meant for one control thread.
     """
-    opts = dict(cache=True, fastmath=set(FASTMATH), inline="always" if inline else "never")
+    # error_model="numpy": x/0 gives inf/NaN instead of raising.  Python's model
+    # puts a zero test before every division, and that branch alone kept the
+    # tanh loop from vectorising (measured 7 ns -> see activations.py).
+    opts = dict(cache=True, fastmath=set(FASTMATH), error_model="numpy",
+                inline="always" if inline else "never")
     if fn is None:
         return lambda f: njit(**opts)(f)
     return njit(**opts)(fn)

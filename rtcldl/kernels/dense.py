@@ -7,7 +7,7 @@ assemble other topologies from them.
 from __future__ import annotations
 
 from ._jit import kernel
-from .activations import activate, activate_derivative
+from .activations import activate_all, activate_derivative
 
 
 @kernel
@@ -22,7 +22,7 @@ def dense_forward(W, b, use_bias, gain, act, x, s, y):
         if use_bias:
             sj += b[j]
         s[j] = sj
-        y[j] = activate(act, sj)
+    activate_all(act, s, y)
 
 
 @kernel
