@@ -18,25 +18,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from tick import NETS, make  # noqa: E402
-
-
-def per_tick_us(fn, n: int, repeats: int) -> float:
-    fn(100)
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter_ns()
-        fn(n)
-        out.append((time.perf_counter_ns() - t0) / n / 1e3)
-    return statistics.median(out)
+from tick import NETS, make, per_tick_us  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -75,8 +63,8 @@ def main(argv=None) -> int:
                 peer.doStep(prow[t % T], perr[t % T])
                 peer.getOutput(0)
 
-        r = {"rtcldl_step_us": per_tick_us(ours, T, args.repeats),
-             "fcl_doStep_us": per_tick_us(theirs, T, args.repeats)}
+        t = per_tick_us({"ours": ours, "theirs": theirs}, {"ours": T, "theirs": 500}, args.repeats)
+        r = {"rtcldl_step_us": t["ours"], "fcl_doStep_us": t["theirs"]}
         r["speedup"] = r["fcl_doStep_us"] / r["rtcldl_step_us"]
         results[name] = r
 

@@ -52,15 +52,21 @@ def make(name: str, seed: int = 0) -> rtcldl.ClosedLoopLearner:
     return rtcldl.ClosedLoopLearner(bank, net, output_weights=c)
 
 
-def per_tick_us(fn, n: int, repeats: int) -> float:
-    """Median over ``repeats`` of (time for ``fn(n)``) / n, in microseconds."""
-    fn(min(n, 100))  # warm-up (compilation, caches)
-    times = []
+def per_tick_us(fns: dict, n: dict, repeats: int) -> dict:
+    """Median over ``repeats`` of (time for ``fn(n)``) / n, in microseconds, per entry.
+
+    The entries take turns within each repeat, so a slow spell of this shared
+    machine hits them alike instead of whichever happened to run then.
+    """
+    for name, fn in fns.items():
+        fn(min(n[name], 100))  # warm-up (compilation, caches)
+    times = {name: [] for name in fns}
     for _ in range(repeats):
-        t0 = time.perf_counter_ns()
-        fn(n)
-        times.append((time.perf_counter_ns() - t0) / n / 1e3)
-    return statistics.median(times)
+        for name, fn in fns.items():
+            t0 = time.perf_counter_ns()
+            fn(n[name])
+            times[name].append((time.perf_counter_ns() - t0) / n[name] / 1e3)
+    return {name: statistics.median(v) for name, v in times.items()}
 
 
 def bench_net(name: str, repeats: int) -> dict:
@@ -97,12 +103,9 @@ def bench_net(name: str, repeats: int) -> dict:
         for t in range(n):
             twin.tick(rows[t % T], errs[t % T])
 
-    res = {
-        "step": per_tick_us(run_step, T, repeats),
-        "kernel": per_tick_us(run_kernel, T, repeats),
-        "batch": per_tick_us(run_batch, T, repeats),
-        "numpy_twin": per_tick_us(run_twin, 1000, max(3, repeats // 3)),
-    }
+    res = per_tick_us({"step": run_step, "kernel": run_kernel, "batch": run_batch,
+                       "numpy_twin": run_twin},
+                      {"step": T, "kernel": T, "batch": T, "numpy_twin": 500}, repeats)
     res["speedup_step"] = res["numpy_twin"] / res["step"]
     res["speedup_batch"] = res["numpy_twin"] / res["batch"]
     return res
