@@ -17,14 +17,15 @@ from __future__ import annotations
 
 from ._finite import abssum, all_finite
 from ._jit import kernel
-from .dense import backprop_update, bias_update, dense_update, local_update, output_deltas
+from .dense import backprop_update, bias_update, dense_update, local_update
 from .layout import (
     ERR_E_NONFINITE, ERR_E_SHAPE, ERR_NO_FORWARD, LAY_ACT, LAY_BIAS, LAYER_REC, NET_HDR,
     NET_NLAYERS, NET_NOUT, NET_PROP, NS_HAS_FORWARD, NS_UPDATES, OK, PAR_ETA, PAR_ETA_B,
     PAR_STEP, PAR_WBOUND, PROP_BACKPROP,
 )
 from .network import (
-    _SAFE, _error, _input, _layer, _output, network_apply, network_forward, network_propagate,
+    _SAFE, _error, _hidden_deltas, _input, _layer, _output, _output_deltas, network_apply,
+    network_forward,
 )
 
 
@@ -80,24 +81,13 @@ def network_learn_stored(state, layout) -> int:
     Returns ``OK``, ``ERR_NO_FORWARD``, ``ERR_E_NONFINITE`` (nothing written)
     or ``ERR_DIVERGED + l`` (deltas written, weights unchanged).
     """
-    if state[NS_HAS_FORWARD] == 0.0:
-        return ERR_NO_FORWARD
-    e = _error(state, layout)
-    if not all_finite(e):
-        return ERR_E_NONFINITE
-    e_global = 0.0
-    for k in range(e.shape[0]):
-        e_global += e[k]
-    e_global /= e.shape[0]
-    nl = layout[NET_NLAYERS]
-    W, b, s, y, d, par = _layer(state, layout, nl - 1)
-    output_deltas(e, layout[NET_HDR + (nl - 1) * LAYER_REC + LAY_ACT], s, y, d)
+    st, e_global = _output_deltas(state, layout)
+    if st != OK:
+        return st
     if _fused_bounds_ok(state, layout, e_global):
         _fused_step(state, layout, e_global)
         return OK
-    st = network_propagate(state, layout)
-    if st != OK:
-        return st
+    _hidden_deltas(state, layout, e_global)
     return network_apply(state, layout)
 
 

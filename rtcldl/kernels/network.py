@@ -133,18 +133,17 @@ def network_forward(state, layout, u) -> int:
     return _forward(state, layout, u)
 
 
-@kernel
-def network_propagate(state, layout) -> int:
-    """Compute every layer's delta from the error slot and the last forward pass.
+@kernel(inline=True)
+def _output_deltas(state, layout):
+    """The start of every learning path: check the error slot, then the output deltas.
 
-    Writes only the deltas.  Returns ``OK``, ``ERR_NO_FORWARD`` or
-    ``ERR_E_NONFINITE``.
+    Returns ``(status, e_global)`` with ``e_global`` the mean output error.
     """
     if state[NS_HAS_FORWARD] == 0.0:
-        return ERR_NO_FORWARD
+        return ERR_NO_FORWARD, 0.0
     e = _error(state, layout)
     if not all_finite(e):
-        return ERR_E_NONFINITE
+        return ERR_E_NONFINITE, 0.0
     e_global = 0.0
     for k in range(e.shape[0]):
         e_global += e[k]
@@ -152,7 +151,15 @@ def network_propagate(state, layout) -> int:
     nl = layout[NET_NLAYERS]
     W, b, s, y, d, par = _layer(state, layout, nl - 1)
     output_deltas(e, layout[NET_HDR + (nl - 1) * LAYER_REC + LAY_ACT], s, y, d)
+    return OK, e_global
+
+
+@kernel
+def _hidden_deltas(state, layout, e_global):
+    """Deltas of every layer below the output, from the output deltas down."""
+    nl = layout[NET_NLAYERS]
     backprop = layout[NET_PROP] == PROP_BACKPROP
+    W, b, s, y, d, par = _layer(state, layout, nl - 1)
     for l in range(nl - 2, -1, -1):
         W_next = W
         d_next = d
@@ -162,7 +169,19 @@ def network_propagate(state, layout) -> int:
             backprop_deltas(W_next, d_next, act, s, y, d)
         else:
             local_deltas(W_next, e_global, act, s, y, d)
-    return OK
+
+
+@kernel
+def network_propagate(state, layout) -> int:
+    """Compute every layer's delta from the error slot and the last forward pass.
+
+    Writes only the deltas.  Returns ``OK``, ``ERR_NO_FORWARD`` or
+    ``ERR_E_NONFINITE``.
+    """
+    st, e_global = _output_deltas(state, layout)
+    if st == OK:
+        _hidden_deltas(state, layout, e_global)
+    return st
 
 
 @kernel
