@@ -18,11 +18,11 @@ START_X = 50.0
 def _sim():
     """Import the simulation; None if it is not installed/usable."""
     try:
-        from rtcldl.sim import LearnerConfig, SimConfig, Track, World, run_trial
+        from rtcldl.sim import LearnerConfig, SimConfig, Track, World, make_learner, run_trial
     except ImportError as exc:  # pragma: no cover - depends on the environment
         return None, f"rtcldl.sim not usable: {exc}"
     return dict(SimConfig=SimConfig, LearnerConfig=LearnerConfig, Track=Track, World=World,
-                run_trial=run_trial), ""
+                run_trial=run_trial, make_learner=make_learner), ""
 
 
 def _world(sim, cfg, n: int, engine: str = "kinematic"):
@@ -143,20 +143,8 @@ def check_linefollower_model(n_open: int = 40, n_closed: int = 300, seed: int = 
 
 # ------------------------------------------------------------------ check 7
 def _learner(sim, cfg, lc, learning_rate: float, seed: int, error_filter):
-    """``rtcldl.sim.make_learner`` plus an error filter (which that function does not take).
-
-    Built from the same ``LearnerConfig`` fields; tests check that without a
-    filter it is identical to the simulation's own learner.
-    """
-    import rtcldl
-
-    bank = rtcldl.FilterBank(n_channels=cfg.n_predictors, n_filters=lc.n_filters, min_period=lc.min_period,
-                             max_period=lc.max_period, q=lc.q)
-    scale = list(lc.init_scale) if isinstance(lc.init_scale, tuple) else lc.init_scale
-    net = rtcldl.Network(n_inputs=bank.n_outputs, layer_sizes=list(lc.layer_sizes), activation=lc.activation,
-                         learning_rate=float(learning_rate), seed=int(seed), init=lc.init, init_scale=scale,
-                         bias=False)
-    return rtcldl.ClosedLoopLearner(bank, net, error_filter=error_filter, lag=lc.lag)
+    """The simulation's own learner (``rtcldl.sim.make_learner``) with ``error_filter``."""
+    return sim["make_learner"](cfg.n_predictors, learning_rate, seed, lc, error_filter=error_filter)
 
 
 def check_linefollower_learning(tracks=("wavy", "oval", "twisty"), seeds=(0, 1, 2), steps: int = 5000,

@@ -48,10 +48,16 @@ def test_model_mismatch_is_detected():
     assert np.sqrt(np.mean((meas - pred) ** 2)) / np.sqrt(np.mean(meas ** 2)) > 0.1
 
 
-def test_analysis_learner_equals_the_simulations_learner():
+def test_analysis_learner_is_the_simulations_learner_plus_the_filter():
+    from rtcldl.zspace import design_error_filter, line_follower_loop
+
     cfg, lc = sim.SimConfig(), sim.LearnerConfig()
     s, _ = lf._sim()
+    filt = design_error_filter(line_follower_loop(cfg).loop)
+    with_filter = lf._learner(s, cfg, lc, 1e-2, 3, filt)
+    np.testing.assert_allclose(with_filter.error_filter, filt.sos)
     mine = lf._learner(s, cfg, lc, 1e-2, 3, None)
+    assert mine.error_filter is None
     theirs = sim.make_learner(cfg.n_predictors, 1e-2, 3, lc)
     for a, b in zip(mine.network.weights, theirs.network.weights):
         np.testing.assert_array_equal(a, b)

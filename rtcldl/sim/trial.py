@@ -33,8 +33,12 @@ MODES = ("reflex", "learn")
 
 
 def make_learner(n_predictors: int, learning_rate: float, seed: int,
-                 learner_config: LearnerConfig | None = None) -> Any:
-    """A fresh :class:`rtcldl.ClosedLoopLearner` (filter bank + network) for the robot."""
+                 learner_config: LearnerConfig | None = None, error_filter: Any = None) -> Any:
+    """A fresh :class:`rtcldl.ClosedLoopLearner` (filter bank + network) for the robot.
+
+    ``error_filter`` is passed to the learner (e.g. a model of T_R from
+    ``rtcldl.zspace.design_error_filter``); None is the paper's ``T_R = 1``.
+    """
     import rtcldl
 
     lc = learner_config or LearnerConfig()
@@ -54,7 +58,8 @@ def make_learner(n_predictors: int, learning_rate: float, seed: int,
     if any(zero):
         net.set_weights([np.zeros_like(w) if z else w for w, z in zip(net.weights, zero)],
                         as_initial=True)
-    return rtcldl.ClosedLoopLearner(bank, net, output_weights=None, error_filter=None, lag=lc.lag)
+    return rtcldl.ClosedLoopLearner(bank, net, output_weights=None, error_filter=error_filter,
+                                    lag=lc.lag)
 
 
 @dataclass
