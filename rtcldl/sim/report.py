@@ -69,7 +69,6 @@ def analyse(study: dict[str, Any]) -> dict[str, Any]:
     ratio_q = _q(ratios)
     summary["main"] = {"reflex_rms": r_rms, "learn_rms": l_rms, "ratio": ratio_q}
     in_range = 0.05 <= r_rms["median"] <= 0.08
-    k_rms = None
     claims.append({
         "claim": "Reflex-only RMS of E is 0.05-0.08",
         "paper": "0.05 (Fig. sim A), over 8e-2 (Fig. box C)",
@@ -178,9 +177,9 @@ def analyse(study: dict[str, Any]) -> dict[str, Any]:
     groups = [[v for v in vals if v is not None] for vals in succ_by_seed.values()]
     n_fail = sum(v is None for vals in succ_by_seed.values() for v in vals)
     if len(groups) >= 2 and all(len(g) >= 2 for g in groups) and len({x for g in groups for x in g}) > 1:
-        h_stat, p_kw = stats.kruskal(*groups)
+        p_kw = stats.kruskal(*groups).pvalue
     else:
-        h_stat = p_kw = float("nan")
+        p_kw = float("nan")
     claims.append({
         "claim": "The network's random seed makes no significant difference to the steps to success",
         "paper": "no significant difference over seeds 0-4 (Fig. box A)",
