@@ -388,3 +388,23 @@ def test_step_accepts_a_list_of_per_output_errors():
     a, b = make(seed=1), make(seed=1)
     for _ in range(3):
         assert a.step(np.ones(3), [0.1, -0.2, 0.3]) == b.step(np.ones(3), np.array([0.1, -0.2, 0.3]))
+
+
+def test_lag0_divergence_through_the_fast_path_advances_the_bank_once():
+    """A diverging lag-0 tick has already filtered its input; the error must not make
+    ``step`` run it a second time (the bank state equals one tick's worth)."""
+    import rtcldl
+
+    def build():
+        bank = rtcldl.FilterBank(2, 3, 3, 10)
+        net = rtcldl.Network(bank.n_outputs, [3, 1], activation="linear", init="ones",
+                             learning_rate=1e300, seed=0)
+        return rtcldl.ClosedLoopLearner(bank, net, lag=0)
+
+    lrn, ref = build(), build()
+    x = np.array([1e5, -2e5])
+    with pytest.raises(rtcldl.DivergenceError):
+        lrn.step(x, 1e10)
+    ref.filterbank.step(x)  # one tick of filtering, nothing else
+    np.testing.assert_array_equal(lrn.filterbank.output, ref.filterbank.output)
+    assert lrn.ticks == 0
