@@ -12,16 +12,39 @@ from .activations import activate_all, activate_derivative
 
 @kernel
 def dense_forward(W, b, use_bias, gain, act, x, s, y):
-    """``s = gain * (W @ x) + b``; ``y = f_act(s)``.  Writes ``s`` and ``y``."""
+    """``s = gain * (W @ x) + b``; ``y = f_act(s)``.  Writes ``s`` and ``y``.
+
+    Rows go four at a time: a single dot product of a short row (the robot
+    net's 11 inputs) is one chain of dependent additions, latency-bound;
+    four independent chains fill the pipeline (measured ~2x on 11x11).
+    """
     n, m = W.shape
-    for j in range(n):
+    j = 0
+    while j + 4 <= n:
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        a3 = 0.0
+        for i in range(m):
+            xi = x[i]
+            a0 += W[j, i] * xi
+            a1 += W[j + 1, i] * xi
+            a2 += W[j + 2, i] * xi
+            a3 += W[j + 3, i] * xi
+        s[j] = gain * a0
+        s[j + 1] = gain * a1
+        s[j + 2] = gain * a2
+        s[j + 3] = gain * a3
+        j += 4
+    while j < n:
         acc = 0.0
         for i in range(m):
             acc += W[j, i] * x[i]
-        sj = gain * acc
-        if use_bias:
-            sj += b[j]
-        s[j] = sj
+        s[j] = gain * acc
+        j += 1
+    if use_bias:
+        for k in range(n):
+            s[k] += b[k]
     activate_all(act, s, y)
 
 
