@@ -168,37 +168,8 @@ class ClosedLoopLearner:
         network._bind(state[off_net:off_c])
         filterbank._owner = weakref.ref(self)
         network._owner = weakref.ref(self)
-        self.step = self._fast_step()
 
     # -- the tick ----------------------------------------------------------------
-    def _fast_step(self):
-        """``step`` as a closure over the state arrays, set on the instance.
-
-        A control loop calls ``step`` every tick, and from Python the fixed cost
-        around the kernel call is a fair share of a tick: the closure skips the
-        method binding and four attribute and global look-ups (~0.1 us).  The
-        state arrays are never replaced after construction (``reset`` and
-        ``load`` write into them), so capturing them is safe.  Anything but a
-        1-D float64 array and a Python float goes through the class's ``step``.
-        """
-        state, layout, tick, slow = self._state, self._layout, _tick, self._step
-        ndarray, f64, fail = _ndarray, F64, self._raise_tick
-
-        def step(predictors: Any, error: Any) -> float:
-            if (predictors.__class__ is ndarray and predictors.dtype is f64
-                    and predictors.ndim == 1 and error.__class__ is float):
-                a = tick(state, layout, predictors, error)
-                if a - a != 0.0:
-                    fail(predictors, error)  # never re-run: a diverged tick may have moved state
-                return a
-            return slow(predictors, error)
-
-        step.__doc__ = ClosedLoopLearner.step.__doc__
-        return step
-
-    def _step(self, predictors: Any, error: Any) -> float:
-        return ClosedLoopLearner.step(self, predictors, error)
-
     def step(self, predictors: Any, error: Any) -> float:
         """One control tick: learn from ``error`` (E_t) and return ``A_P(t)``.
 

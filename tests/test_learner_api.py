@@ -408,3 +408,19 @@ def test_lag0_divergence_through_the_fast_path_advances_the_bank_once():
     ref.filterbank.step(x)  # one tick of filtering, nothing else
     np.testing.assert_array_equal(lrn.filterbank.output, ref.filterbank.output)
     assert lrn.ticks == 0
+
+
+def test_a_dropped_learner_releases_its_bank_and_network_at_once():
+    """Ownership is a weak reference, and a learner holds no reference cycle, so the
+    bank and network can be handed to a new learner as soon as the old one is gone."""
+    import rtcldl
+
+    bank = rtcldl.FilterBank(2, 3, 3, 10)
+    net = rtcldl.Network(bank.n_outputs, [2, 1], seed=0)
+    first = rtcldl.ClosedLoopLearner(bank, net)
+    first.step(np.zeros(2), 0.1)
+    with pytest.raises(ValueError, match="already belongs"):
+        rtcldl.ClosedLoopLearner(bank, net)
+    del first
+    second = rtcldl.ClosedLoopLearner(bank, net)  # no gc.collect() needed
+    assert second.network is net
