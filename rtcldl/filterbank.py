@@ -92,9 +92,7 @@ class FilterBank:
                  max_period: float, q: float = 0.51):
         n_channels = as_int(n_channels, "n_channels", 1)
         freqs = bank_frequencies(n_filters, min_period, max_period)
-        q = as_float(q, "q")
-        if q <= 0.5:
-            raise ValueError(f"q must be > 0.5, got {q}")
+        q = as_float(q, "q")  # lowpass_sos checks its range
         sos = np.vstack([lowpass_sos(f, q) for f in freqs])
         self._setup(L.KIND_IIR, n_channels, sos,
                     {"type": "lowpass", "n_channels": n_channels, "n_filters": len(freqs),

@@ -24,8 +24,8 @@ from .layout import (
     PAR_STEP, PAR_WBOUND, PROP_BACKPROP,
 )
 from .network import (
-    _SAFE, _error, _hidden_deltas, _input, _layer, _output, _output_deltas, network_apply,
-    network_forward,
+    _SAFE, _error, _hidden_deltas, _input, _layer, _output, _output_deltas, _step_bound,
+    network_apply, network_forward,
 )
 
 
@@ -38,9 +38,7 @@ def _fused_bounds_ok(state, layout, e_global) -> bool:
     dsum = abssum(d)
     for l in range(nl - 1, -1, -1):
         W, b, s, y, d, par = _layer(state, layout, l)
-        xs = abssum(_input(state, layout, l))
-        xs = 1.0 if xs <= 1.0 else xs  # keeps a NaN
-        step = (abs(par[PAR_ETA]) + abs(par[PAR_ETA_B])) * dsum * xs
+        step = _step_bound(par, _input(state, layout, l), dsum)
         if not (step <= _SAFE and par[PAR_WBOUND] + step <= _SAFE):
             return False
         par[PAR_STEP] = step

@@ -198,11 +198,11 @@ def _update_is_finite(W, b, x, d, eta, eta_b) -> bool:
 
 
 @kernel(inline=True)
-def _step_bound(par, x, d) -> float:
+def _step_bound(par, x, dsum) -> float:
     """Upper bound of ``max |change|`` of any weight or bias of a layer this update."""
     ax = abssum(x)
     ax = 1.0 if ax <= 1.0 else ax  # written so that a NaN survives (max() may drop it)
-    return (abs(par[PAR_ETA]) + abs(par[PAR_ETA_B])) * abssum(d) * ax
+    return (abs(par[PAR_ETA]) + abs(par[PAR_ETA_B])) * dsum * ax
 
 
 @kernel
@@ -226,7 +226,7 @@ def _layer_update_safe(W, b, x, d, par) -> bool:
     case costs O(n + m); only when that bound gets near overflow is it
     recomputed, and only then is the update checked element by element.
     """
-    step = _step_bound(par, x, d)
+    step = _step_bound(par, x, abssum(d))
     par[PAR_STEP] = step
     if not step <= _SAFE:  # NaN delta or input, or a hopeless step
         return False
