@@ -40,10 +40,27 @@ def test_fused_step_equals_propagate_then_apply(prop, vector):
         s_p[off + L.PAR_WBOUND:off + L.PAR_LEN] = 0.0
     np.testing.assert_array_equal(s_f, s_p)
     assert fused.updates == 200
-    # ... except the running bounds of max|W|, which the fused step keeps looser:
-    # both must still bound the weights
+    # ... and the running bounds of max|W| too (both paths add the step bound of the
+    # actual deltas); they must bound the weights
     for (bf, bp), W, b in zip(bounds, fused.weights, fused.biases):
-        assert bf >= bp >= max(np.max(np.abs(W)), np.max(np.abs(b)))
+        assert bf == bp >= max(np.max(np.abs(W)), np.max(np.abs(b)))
+
+
+def test_running_weight_bound_does_not_compound_through_a_deep_net():
+    """Regression: the fused step once added its chained safety bound to the running
+    bound of max|W|; through 12 layers that compounded past 1e300 within 2000 ticks,
+    and from then on every tick fell back to the slow exact path."""
+    bank = rtcldl.FilterBank(8, 5, 5, 10, q=0.51)
+    net = rtcldl.Network(bank.n_outputs, [11] * 11 + [3], learning_rate=1e-3, seed=0,
+                         init="uniform_symmetric")
+    learner = rtcldl.ClosedLoopLearner(bank, net, output_weights=[1.0, 3.0, 5.0])
+    rng = np.random.default_rng(1)
+    learner.run(0.1 * rng.normal(size=(3000, 8)), 0.01 * rng.normal(size=3000))
+    s, lay = net.kernel_args
+    for l, (W, b) in enumerate(zip(net.weights, net.biases)):
+        off = int(lay[L.NET_HDR + l * L.LAYER_REC + L.LAY_OFF_PAR])
+        wmax = max(np.max(np.abs(W)), np.max(np.abs(b), initial=0.0))
+        assert wmax <= s[off + L.PAR_WBOUND] <= 2.0 * wmax, l
 
 
 def test_large_hidden_weights_take_the_exact_path_and_still_learn():

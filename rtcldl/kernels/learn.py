@@ -4,14 +4,19 @@ The plain order -- every delta first (``network_propagate``), then every
 update (``network_apply``) -- reads each hidden weight matrix twice.  The
 fused step reads it once: the deltas of layer ``l-1`` are accumulated from
 ``W^l`` while ``W^l`` is updated, element by element (``backprop_update``),
-which gives the same numbers bit for bit (measured: the robot net's learning
-step 1.5 us instead of 2.0 us; the simulation net's unchanged).  Updating a layer before the
+which gives the same numbers bit for bit.  Updating a layer before the
 deltas of the layers below exist is only allowed if no layer's update can
 diverge, so the fused step first bounds every layer's update from the output
 deltas alone: with ``|f'| <= 1`` for every activation,
 ``sum_j |delta^{l-1}_j| <= n_{l-1} * max|W^l| * sum_k |delta^l_k|``.  If any
 bound comes near overflow, the step falls back to the plain order and its
 exact checks, so the divergence guarantee is the same on both paths.
+
+That chained bound is only a safety test.  The running bound of ``max|W|``
+(``PAR_WBOUND``) grows by each layer's step bound computed from its *actual*
+deltas, as on the plain path.  Adding the chained bound instead compounded
+through the eleven layers of the robot net: layer 0's running bound passed
+1e300 within 2000 ticks, after which every tick took the slow exact path.
 """
 from __future__ import annotations
 
@@ -31,7 +36,7 @@ from .network import (
 
 @kernel(inline=True)
 def _fused_bounds_ok(state, layout, e_global) -> bool:
-    """Bound every layer's update from the output deltas; store the bounds in ``PAR_STEP``."""
+    """True if no layer's update can overflow, bounded from the output deltas alone."""
     nl = layout[NET_NLAYERS]
     backprop = layout[NET_PROP] == PROP_BACKPROP
     W, b, s, y, d, par = _layer(state, layout, nl - 1)
@@ -41,7 +46,6 @@ def _fused_bounds_ok(state, layout, e_global) -> bool:
         step = _step_bound(par, _input(state, layout, l), dsum)
         if not (step <= _SAFE and par[PAR_WBOUND] + step <= _SAFE):
             return False
-        par[PAR_STEP] = step
         n_below = W.shape[1]
         if backprop:
             dsum = n_below * par[PAR_WBOUND] * dsum
@@ -57,6 +61,8 @@ def _fused_step(state, layout, e_global):
     for l in range(nl - 1, -1, -1):
         W, b, s, y, d, par = _layer(state, layout, l)
         x = _input(state, layout, l)
+        # d is exact here (the layer above wrote it), so this is the plain path's bound.
+        par[PAR_STEP] = _step_bound(par, x, abssum(d))
         if l > 0:
             W_, b_, s_, y_, d_, par_ = _layer(state, layout, l - 1)
             act = layout[NET_HDR + (l - 1) * LAYER_REC + LAY_ACT]
