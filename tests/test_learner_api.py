@@ -80,6 +80,14 @@ def test_step_accepts_numbers_lists_and_arrays():
     assert a == make(seed=1).step(np.array([1.0, 2.0, 3.0]), 0.0)
     big = np.arange(6.0)
     assert make(seed=1).step(big[::2], 0.1) == make(seed=1).step(np.array([0.0, 2, 4]), 0.1)
+    # step hands the kernel's compiled entry point only C-contiguous vectors: a column
+    # of a C array, a row of a Fortran array and a read-only array all go the safe way
+    ref = make(seed=1).step(np.array([1.0, 2.0, 3.0]), 0.1)
+    frozen = np.array([1.0, 2.0, 3.0])
+    frozen.setflags(write=False)
+    for p in (np.array([[1.0, 0], [2, 0], [3, 0]])[:, 0],
+              np.asfortranarray(np.array([[1.0, 2, 3], [0, 0, 0]]))[0], frozen):
+        assert make(seed=1).step(p, 0.1) == ref
 
 
 def test_output_weights_and_action():
