@@ -80,8 +80,8 @@ def test_step_accepts_numbers_lists_and_arrays():
     assert a == make(seed=1).step(np.array([1.0, 2.0, 3.0]), 0.0)
     big = np.arange(6.0)
     assert make(seed=1).step(big[::2], 0.1) == make(seed=1).step(np.array([0.0, 2, 4]), 0.1)
-    # step hands the kernel's compiled entry point only C-contiguous vectors: a column
-    # of a C array, a row of a Fortran array and a read-only array all go the safe way
+    # a column of a C array, a row of a Fortran array and a read-only array give the
+    # same action as a fresh contiguous vector
     ref = make(seed=1).step(np.array([1.0, 2.0, 3.0]), 0.1)
     frozen = np.array([1.0, 2.0, 3.0])
     frozen.setflags(write=False)
