@@ -130,6 +130,36 @@ def test_backprop_and_local_deltas(name, n_next, n):
     assert np.all(np.abs(d - want) <= 1e-13 * np.abs(W_next).sum(axis=0) + 1e-300)
 
 
+@pytest.mark.parametrize("n_next,n", [(1, 1), (3, 11), (11, 11), (4, 8), (5, 17), (2, 40)])
+@pytest.mark.parametrize("name,code", [("tanh", L.ACT_TANH), ("linear", L.ACT_LINEAR)])
+def test_fused_backprop_update_kernels_match_the_twin_and_each_other(n_next, n, name, code):
+    """backprop_update (any layout) and backprop_update_c (eight-lane vectors, C arrays):
+    the deltas of the layer below from W before its update, then W += eta d_next x^T."""
+    rng = np.random.default_rng(10 * n_next + n)
+    W = rng.normal(size=(n_next, n))
+    x, d_next, s = rng.normal(size=n), rng.normal(size=n_next), rng.normal(size=n)
+    y = np.tanh(s) if name == "tanh" else s.copy()
+    want_d = naive_backprop_deltas(W, d_next, name, s)
+    want_W = naive_dense_update(W, x, d_next, 0.03)
+    outs = []
+    for fn, Wk in ((K.backprop_update, W.copy()), (K.backprop_update_c, W.copy()),
+                   (K.backprop_update, np.asfortranarray(W))):
+        d = np.full(n, np.nan)
+        fn(Wk, x, d_next, 0.03, code, s, y, d)
+        assert np.all(np.abs(d - want_d) <= 1e-13 * (np.abs(W).T @ np.abs(d_next)) + 1e-300)
+        np.testing.assert_allclose(Wk, want_W, rtol=0, atol=1e-15)
+        outs.append((d, np.ascontiguousarray(Wk)))
+    for d, Wk in outs[1:]:  # the same numbers bit for bit, whichever kernel or layout
+        np.testing.assert_array_equal(d, outs[0][0])
+        np.testing.assert_array_equal(Wk, outs[0][1])
+    # the vector kernel's masked stores touch nothing outside its arrays
+    buf = np.full(W.size + 16, 7.0)
+    Wv = buf[8:8 + W.size].reshape(W.shape)
+    Wv[:] = W
+    K.backprop_update_c(Wv, x, d_next, 0.03, code, s, y, np.zeros(n))
+    assert np.all(buf[:8] == 7.0) and np.all(buf[8 + W.size:] == 7.0)
+
+
 @pytest.mark.parametrize("n,m", [(1, 1), (4, 9), (12, 40)])
 def test_dense_update_and_bias_update(n, m):
     rng = np.random.default_rng(n + m)

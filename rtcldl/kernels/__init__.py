@@ -12,7 +12,8 @@ Primitives (arrays in, arrays out):
     ``sos_bank_step``, ``delay_bank_step``, ``sos_filter_step``,
     ``activate``, ``activate_derivative``, ``dense_forward``, ``output_deltas``,
     ``backprop_deltas``, ``local_deltas``, ``dense_update``, ``bias_update``,
-    ``backprop_update``/``local_update`` (deltas and update in one pass).
+    ``backprop_update``/``local_update`` (deltas and update in one pass; ``backprop_update_c``
+    is the same for C-contiguous arrays in eight-lane vectors, as the network kernels use).
 Object kernels (``state, layout`` first; one-tick and batch entry points):
     filter bank: ``bank_step``, ``bank_output``, ``bank_run``;
     network: ``network_forward``, ``network_output``, ``network_propagate``,
@@ -26,8 +27,8 @@ from . import layout
 from ._jit import FASTMATH, kernel
 from .activations import activate, activate_derivative
 from .dense import (
-    backprop_deltas, backprop_update, bias_update, dense_forward, dense_update, local_deltas,
-    local_update, output_deltas,
+    backprop_deltas, backprop_update, backprop_update_c, bias_update, dense_forward, dense_update,
+    local_deltas, local_update, output_deltas,
 )
 from .filterbank import (
     bank_check, bank_output, bank_run, bank_step, delay_bank_step, sos_bank_step,
@@ -66,7 +67,7 @@ __all__ = [
     "FASTMATH", "kernel", "layout", "ACTIVATIONS", "PROPAGATIONS",
     "activate", "activate_derivative",
     "dense_forward", "output_deltas", "backprop_deltas", "local_deltas", "dense_update",
-    "bias_update", "backprop_update", "local_update",
+    "bias_update", "backprop_update", "backprop_update_c", "local_update",
     "sos_bank_step", "delay_bank_step", "bank_check", "bank_step", "bank_output", "bank_run",
     "layer_views", "layer_input", "network_forward", "network_output", "network_error",
     "network_propagate", "network_apply", "network_learn", "network_learn_stored",

@@ -109,10 +109,32 @@ def backprop_update(W, x, d_next, eta, act, s, y, d):
 
     ``d`` (the deltas of the layer below) is computed from ``W`` *before* its
     update, element by element, so the result equals running the two kernels
-    one after the other, bit for bit (both fuse ``w * d_k + acc`` and
-    ``c * x_j + w`` into one rounding each).  The columns go eight at a time
-    (``_simd``): the robot net's 11-wide rows measured 2.6x faster than the
-    loop LLVM vectorises itself.  All arrays must be C-contiguous.
+    one after the other, bit for bit.  Any array layout.
+    """
+    n_next, n = W.shape
+    for j in range(n):
+        d[j] = 0.0
+    for k in range(n_next):
+        dk = d_next[k]
+        c = eta * dk
+        for j in range(n):
+            w = W[k, j]
+            d[j] += w * dk
+            W[k, j] = w + c * x[j]
+    for j in range(n):
+        d[j] *= activate_derivative(act, s[j], y[j])
+
+
+@kernel
+def backprop_update_c(W, x, d_next, eta, act, s, y, d):
+    """``backprop_update`` for C-contiguous arrays, eight columns at a time.
+
+    The network kernels use this one (their layers are C-contiguous views).
+    Each lane does the same multiply-adds in the same order as
+    ``backprop_update`` (``w * d_k + acc`` and ``c * x_j + w``, one rounding
+    each, as LLVM contracts the scalar loop), so both give the same numbers
+    (tested).  On the robot net's 11-wide rows this kernel alone measured
+    2.6x faster than the loop LLVM vectorises itself, the whole tick 9-14 %.
     """
     n_next, n = W.shape
     for jb in range(0, n, WIDTH):

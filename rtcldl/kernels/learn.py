@@ -3,7 +3,7 @@
 The plain order -- every delta first (``network_propagate``), then every
 update (``network_apply``) -- reads each hidden weight matrix twice.  The
 fused step reads it once: the deltas of layer ``l-1`` are accumulated from
-``W^l`` while ``W^l`` is updated, element by element (``backprop_update``),
+``W^l`` while ``W^l`` is updated, element by element (``backprop_update_c``),
 which gives the same numbers bit for bit.  Updating a layer before the
 deltas of the layers below exist is only allowed if no layer's update can
 diverge, so the fused step first bounds every layer's update from the output
@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from ._finite import abssum, all_finite
 from ._jit import kernel
-from .dense import backprop_update, bias_update, dense_update, local_update
+from .dense import backprop_update_c, bias_update, dense_update, local_update
 from .layout import (
     ERR_E_NONFINITE, ERR_E_SHAPE, ERR_NO_FORWARD, LAY_ACT, LAY_BIAS, LAYER_REC, NET_HDR,
     NET_NLAYERS, NET_NOUT, NET_PROP, NS_HAS_FORWARD, NS_UPDATES, OK, PAR_ETA, PAR_ETA_B,
@@ -67,7 +67,7 @@ def _fused_step(state, layout, e_global):
             W_, b_, s_, y_, d_, par_ = _layer(state, layout, l - 1)
             act = layout[NET_HDR + (l - 1) * LAYER_REC + LAY_ACT]
             if backprop:
-                backprop_update(W, x, d, par[PAR_ETA], act, s_, y_, d_)
+                backprop_update_c(W, x, d, par[PAR_ETA], act, s_, y_, d_)
             else:
                 local_update(W, x, d, par[PAR_ETA], e_global, act, s_, y_, d_)
         else:
