@@ -11,7 +11,7 @@ directly: a row of 11 is one full and one masked load.
   whose lanes ``>= n`` are 0; ``vstore(a, off, n, v)`` writes those lanes
   back.  Both are masked memory operations, so they never touch an element
   outside the ``n`` they are given (safe at the end of any array).
-* ``vsplat``, ``vfma`` (one rounding, ``llvm.fma``), ``vmul``, ``vhsum``.
+* ``vsplat`` and ``vfma`` (one rounding, ``llvm.fma``).
 
 ``a`` is any C-contiguous float64 array; ``off`` counts elements from its
 start, with no bounds check (the callers' loops keep ``off + n`` inside).
@@ -42,18 +42,6 @@ if numba.config.DISABLE_JIT:
         # Python has no fused multiply-add before 3.13; with JIT off the
         # scalar kernels do not fuse either, so both paths still agree.
         return a * b + c
-
-    def vmul(a, b):
-        return a * b
-
-    def vhsum(v):
-        # The same pairwise order as the compiled version.
-        w = WIDTH
-        v = v.copy()
-        while w > 1:
-            w //= 2
-            v = v[:w] + v[w:2 * w]
-        return float(v[0])
 else:
     from llvmlite import ir
     from numba import types
@@ -67,7 +55,6 @@ else:
     _I32 = ir.IntType(32)
     _I64 = ir.IntType(64)
     _MASK = ir.VectorType(ir.IntType(1), WIDTH)
-    _FAST = ("fast",)
 
     class F64x8(types.Type):
         """numba type of an ``<8 x double>`` register value."""
@@ -158,37 +145,5 @@ else:
             fn = cgutils.get_or_insert_function(builder.module,
                                                 ir.FunctionType(_VEC, [_VEC] * 3), "llvm.fma.v8f64")
             return builder.call(fn, args)
-
-        return sig, codegen
-
-    @intrinsic
-    def vmul(typingctx, a, b):
-        """``a * b`` per lane."""
-        if not (a == b == f64x8):
-            return None
-        sig = f64x8(f64x8, f64x8)
-
-        def codegen(context, builder, sig, args):
-            return builder.fmul(args[0], args[1], flags=_FAST)
-
-        return sig, codegen
-
-    @intrinsic
-    def vhsum(typingctx, v):
-        """Sum of the eight lanes, pairwise: (0..3 + 4..7), then halves again."""
-        if v != f64x8:
-            return None
-        sig = types.float64(f64x8)
-
-        def codegen(context, builder, sig, args):
-            x = args[0]
-            w = WIDTH
-            while w > 1:
-                w //= 2
-                idx = ir.VectorType(_I32, w)
-                lo = builder.shuffle_vector(x, x, ir.Constant(idx, list(range(w))))
-                hi = builder.shuffle_vector(x, x, ir.Constant(idx, list(range(w, 2 * w))))
-                x = builder.fadd(lo, hi)
-            return builder.extract_element(x, ir.Constant(_I32, 0))
 
         return sig, codegen
