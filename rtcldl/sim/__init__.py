@@ -21,14 +21,15 @@ Example
 >>> lrn.rms_error < 0.5 * ref.rms_error
 True
 """
-from rtcldl.sim.config import LearnerConfig, LookaheadRow, SimConfig
-from rtcldl.sim.metrics import mean_abs, moving_average, rms, success_step
+from rtcldl.sim.config import PRESETS, LearnerConfig, LookaheadRow, SimConfig
+from rtcldl.sim.controllers import PID
+from rtcldl.sim.metrics import mean_abs, moving_average, rms, success_step, tail_rms
 from rtcldl.sim.track import BUILTIN_TRACKS, DEFAULT_TRACK, Raster, Track, TrackError
 from rtcldl.sim.trial import TrialResult, make_learner, run_trial, trial
 from rtcldl.sim.world import World
 
 __all__ = [
-    "SimConfig", "LearnerConfig", "LookaheadRow", "Track", "TrackError", "Raster",
+    "SimConfig", "PRESETS", "PID", "LearnerConfig", "LookaheadRow", "Track", "TrackError", "Raster",
     "BUILTIN_TRACKS", "DEFAULT_TRACK", "World", "TrialResult", "make_learner", "run_trial",
-    "trial", "rms", "mean_abs", "moving_average", "success_step",
+    "trial", "rms", "tail_rms", "mean_abs", "moving_average", "success_step",
 ]

@@ -50,6 +50,24 @@ raster profile).  A steering difference ``d = V_R - V_L`` gives
 step with the exact unicycle motion for the speeds chosen at that step.
 On a curve of curvature ``kappa`` (1/cm, positive: turning left) a reflex-only
 robot needs ``E = kappa * V0 * wheel_base / (2 * alpha)`` to turn with it.
+
+Actuator (latency)
+------------------
+``World.step(v_left, v_right)`` passes the commanded speeds through the
+actuator before the body moves, so that every controller sees the same plant:
+
+* **delay** ``d = actuation_delay`` ticks: the speeds commanded at call ``n``
+  (counted from the last ``place``/``reset``) are the ones the wheels get at
+  call ``n + d``; before that the wheels get the rest command 0;
+* **motor lag** ``tau = motor_time_constant`` (s): each wheel's speed ``w``
+  follows the delayed command ``c`` by ``w_n = w_(n-1) + a (c_n - w_(n-1))``,
+  ``a = 1 - exp(-dt / tau)`` (a first-order lag sampled once a tick); the body
+  then moves with ``w_n`` for the whole tick.  ``tau = 0`` gives ``w_n = c_n``.
+
+So a command first shows in the pose after call ``n + d``, by the fraction
+``a`` of its change.  ``place`` puts the wheels at rest with nothing in flight.
+The ``default`` preset has no latency (``d = 0``, ``tau = 0``); the
+``paper`` preset (:meth:`SimConfig.preset`) has both.
 """
 from __future__ import annotations
 
@@ -158,6 +176,10 @@ class SimConfig:
         mass share: beyond them the wheel slides sideways / spins.
     substeps : int
         Dynamic engine: pymunk steps per simulation step.
+    actuation_delay : int
+        Ticks between a command and the wheels receiving it (see "Actuator").
+    motor_time_constant : float
+        Time constant (s) of each wheel's first-order lag; 0 disables it.
     """
 
     dt: float = 0.05
@@ -186,13 +208,17 @@ class SimConfig:
     lateral_friction: float = 400.0
     long_friction: float = 800.0
     substeps: int = 8
+    # actuator (module docstring, "Actuator")
+    actuation_delay: int = 0
+    motor_time_constant: float = 0.0
 
     def __post_init__(self) -> None:
         positive = ("dt", "v0", "wheel_base", "error_ahead", "error_half_spacing",
                     "px_per_cm", "line_width", "sensor_sigma", "error_gain", "lookahead_gain",
                     "mass", "inertia_scale", "traction", "lateral_friction",
                     "long_friction", "wheel_speed_limit")
-        non_negative = ("alpha", "beta", "blur_sigma", "noise_std", "margin")
+        non_negative = ("alpha", "beta", "blur_sigma", "noise_std", "margin",
+                        "motor_time_constant")
         for name in positive + non_negative:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -207,9 +233,47 @@ class SimConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be an int >= 1, got {v!r}")
+        d = self.actuation_delay
+        if isinstance(d, bool) or not isinstance(d, int) or not 0 <= d <= 100:
+            raise ValueError(f"actuation_delay must be an int in [0, 100] ticks, got {d!r}")
         if not isinstance(self.rows, tuple) or not self.rows or not all(
                 isinstance(r, LookaheadRow) for r in self.rows):
             raise TypeError("rows must be a non-empty tuple of LookaheadRow")
+
+    # ------------------------------------------------------------------ presets
+    @classmethod
+    def preset(cls, name: str = "default", **changes: Any) -> "SimConfig":
+        """A named set of parameters (:data:`PRESETS`), optionally with some fields changed.
+
+        ``"default"``
+            The original world: 10 cm wheel base, error sensors 4 cm ahead at
+            +/-1 cm with gain 0.1, ``dt = 0.05`` s, no latency.
+        ``"paper"``
+            A world built so that the paper's gains (``V0 = 40``, ``alpha = 200``,
+            ``beta = 100``) give the paper's reflex error and the plant has latency:
+
+            * ``wheel_base = 25`` cm: a reflex needs ``E = kappa V0 b / (2 alpha)`` to
+              hold a bend, so on ``wavy`` (bend radii down to 29 cm) the reflex RMS of
+              ``E`` lands in the paper's 0.05-0.08 (the 10 cm base gives 0.02);
+            * ``error_gain = 0.2``: the error sensors saturate at ``|E| = 0.15``,
+              above what the tightest built-in bend asks for (about 0.09);
+            * ``error_half_spacing = 2`` cm and ``error_ahead = 8`` cm: a wider pair has a
+              gentler slope ``k_E`` (0.098 per cm instead of 0.18 at this gain), and
+              sensors further ahead of the axle damp the loop; both buy the phase margin
+              that the latency takes away;
+            * ``dt = 1/30`` s: the paper's real robot ran at about 30 Hz;
+            * ``actuation_delay = 1`` tick (33 ms: a frame, or a serial round trip) and
+              ``motor_time_constant = 0.04`` s (a hobby servo's response): the reflex
+              stays stable with it (the linearised loop's largest pole has modulus 0.87 on
+              a straight line; with the default geometry one tick of delay makes it 1.03).
+
+            The look-ahead sensors, noise and track drawing are the default's.
+        """
+        if not isinstance(name, str):
+            raise TypeError(f"name must be a str, got {type(name).__name__}")
+        if name not in PRESETS:
+            raise ValueError(f"name must be one of {tuple(PRESETS)}, got {name!r}")
+        return cls(**{**PRESETS[name], **changes})
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -281,6 +345,15 @@ class SimConfig:
         if math.isinf(d["wheel_speed_limit"]):
             d["wheel_speed_limit"] = None
         return d
+
+
+#: Fields each named preset changes from the dataclass defaults (see :meth:`SimConfig.preset`).
+PRESETS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "paper": {"wheel_base": 25.0, "error_gain": 0.2, "error_half_spacing": 2.0,
+              "error_ahead": 8.0, "dt": 1.0 / 30.0, "actuation_delay": 1,
+              "motor_time_constant": 0.04},
+}
 
 
 @dataclass(frozen=True)

@@ -6,14 +6,29 @@
   on the same track for ``hold`` consecutive steps.  The success step is the
   first step of that stretch.  A moving average is defined from step
   ``window - 1`` on (full windows only).
+  Success also requires the robot **on the line**: every step of that stretch
+  (with the windows that lead into it) keeps the error sensors' midpoint within
+  ``max_distance`` cm of the centreline (the study uses
+  ``SimConfig.error_half_spacing``: the line's centre lies between the two
+  error sensors).  ``|E|`` alone cannot tell a robot on the line from one
+  several cm beside it, where neither sensor sees the line.  A trial that lost
+  the line has no success step.  The earliest possible success step is
+  ``window - 1`` (99): a floor of the metric, not of the learner.
+* **Tail RMS**: the RMS of ``E`` over the last half of the trial, which does
+  not depend on how long the trial ran once learning has settled (the
+  whole-trial RMS does).
+* **Distance from the line**: RMS and max (cm) of the distance of the error
+  sensors' midpoint, ``error_ahead`` cm in front of the axle, from the centreline.
 * Per-layer normalised weight distance ``||W - W_0|| / ||W_0||`` (recorded by
   the trial runner from :meth:`rtcldl.Network.weight_distance`).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-__all__ = ["rms", "mean_abs", "moving_average", "success_step"]
+__all__ = ["rms", "tail_rms", "mean_abs", "moving_average", "success_step", "sensor_midpoints"]
 
 
 def _as_1d(name: str, x: "np.typing.ArrayLike") -> np.ndarray:
@@ -27,6 +42,24 @@ def rms(error: "np.typing.ArrayLike") -> float:
     """Root mean square of ``error`` (NaN for an empty trace)."""
     e = _as_1d("error", error)
     return float(np.sqrt(np.mean(e * e))) if e.size else float("nan")
+
+
+def tail_rms(error: "np.typing.ArrayLike", fraction: float = 0.5) -> float:
+    """RMS of the last ``fraction`` of ``error`` (the last half by default; NaN if empty)."""
+    e = _as_1d("error", error)
+    if not (isinstance(fraction, (int, float)) and 0 < fraction <= 1):
+        raise ValueError(f"fraction must be a number in (0, 1], got {fraction!r}")
+    n = e.size
+    return rms(e[n - int(math.ceil(fraction * n)):]) if n else float("nan")
+
+
+def sensor_midpoints(pose: "np.typing.ArrayLike", ahead: float) -> np.ndarray:
+    """World positions ``(n, 2)`` of the point ``ahead`` cm in front of each pose's axle
+    (poses ``(n, 3)``: x, y, heading)."""
+    p = np.asarray(pose, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"pose must have shape (n, 3), got {p.shape}")
+    return p[:, :2] + ahead * np.column_stack((np.cos(p[:, 2]), np.sin(p[:, 2])))
 
 
 def mean_abs(error: "np.typing.ArrayLike") -> float:
@@ -48,9 +81,13 @@ def moving_average(x: "np.typing.ArrayLike", window: int) -> np.ndarray:
 
 
 def success_step(error: "np.typing.ArrayLike", reflex_mean_abs: float, *, window: int = 100,
-                 hold: int = 100, fraction: float = 0.25) -> int | None:
+                 hold: int = 100, fraction: float = 0.25,
+                 distance: "np.typing.ArrayLike | None" = None, max_distance: float | None = None,
+                 lost: bool = False) -> int | None:
     """First step of the first stretch of ``hold`` consecutive steps whose ``window``-step
-    moving average of ``|E|`` is ``<= fraction * reflex_mean_abs``; None if there is none.
+    moving average of ``|E|`` is ``<= fraction * reflex_mean_abs`` (and, with ``distance``,
+    whose windows stay within ``max_distance`` of the line); None if there is none or
+    the trial lost the line.
 
     Parameters
     ----------
@@ -62,6 +99,12 @@ def success_step(error: "np.typing.ArrayLike", reflex_mean_abs: float, *, window
         Moving-average length and required run length (steps).
     fraction : float
         Threshold as a fraction of ``reflex_mean_abs``.
+    distance : array_like, optional
+        Distance (cm) from the line per step, same length as ``error``.
+    max_distance : float, optional
+        Required with ``distance``: the largest distance allowed in a success stretch.
+    lost : bool
+        The trial lost the line: no success step, whatever ``error`` shows.
     """
     if not (isinstance(reflex_mean_abs, (int, float, np.floating)) and np.isfinite(reflex_mean_abs)
             and reflex_mean_abs > 0):
@@ -70,8 +113,21 @@ def success_step(error: "np.typing.ArrayLike", reflex_mean_abs: float, *, window
         raise ValueError(f"fraction must be > 0, got {fraction!r}")
     if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)) or hold < 1:
         raise ValueError(f"hold must be an int >= 1, got {hold!r}")
-    ma = moving_average(np.abs(_as_1d("error", error)), window)
+    e = _as_1d("error", error)
+    if distance is not None:
+        dist = _as_1d("distance", distance)
+        if dist.shape != e.shape:
+            raise ValueError(f"distance must have the shape of error {e.shape}, got {dist.shape}")
+        if max_distance is None or not (isinstance(max_distance, (int, float)) and max_distance > 0):
+            raise ValueError(f"max_distance must be a number > 0 with distance, got {max_distance!r}")
+    if lost:
+        return None
+    ma = moving_average(np.abs(e), window)
     ok = ma <= fraction * reflex_mean_abs
+    if distance is not None and ok.size:
+        # every step of each window within the distance (a sliding max over the window)
+        far = (dist > max_distance).astype(np.int64)
+        ok &= moving_average(far.astype(np.float64), window) == 0
     if ok.size < hold:
         return None
     # runs of True: a run of length >= hold starting at index k

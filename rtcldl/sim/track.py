@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from rtcldl.sim import shapes
+
 if TYPE_CHECKING:  # pragma: no cover
     from rtcldl.sim.config import SimConfig
 
@@ -30,31 +32,6 @@ MIN_PERIMETER = 100.0
 MAX_LENGTH = 20000.0
 _RESAMPLE_STEP = 0.5  # cm between centreline points after resampling
 _SUPERSAMPLE = 4  # drawing resolution / raster resolution
-
-
-def _fourier_loop(r0: float, terms: tuple[tuple[int, float, float], ...], n: int = 4000) -> np.ndarray:
-    """Polar loop ``r(phi) = r0 * (1 + sum a_k cos(k phi + p_k))``."""
-    phi = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
-    r = np.ones_like(phi)
-    for k, a, p in terms:
-        r += a * np.cos(k * phi + p)
-    r *= r0
-    return np.column_stack((r * np.cos(phi), r * np.sin(phi)))
-
-
-def _builtin_points(name: str) -> np.ndarray:
-    if name == "wavy":
-        # A round loop whose rim undulates: like the paper's wavy loop.  Radius of
-        # curvature spans roughly 30 cm (inside of a wave) to straight-ish.
-        return _fourier_loop(100.0, ((6, 0.08, 0.0), (2, 0.05, 0.5)))
-    if name == "oval":
-        # Gentle: an ellipse-like loop (two long, slightly curved sides).
-        phi = np.linspace(0.0, 2.0 * np.pi, 4000, endpoint=False)
-        return np.column_stack((130.0 * np.cos(phi), 70.0 * np.sin(phi)))
-    if name == "twisty":
-        # A lopsided loop with a mixture of harmonics: tight bends and long sweeps.
-        return _fourier_loop(95.0, ((3, 0.12, 0.3), (5, 0.05, 1.1), (2, 0.10, -0.4)))
-    raise KeyError(name)
 
 
 #: Names of the built-in tracks; the first is the default.
@@ -187,10 +164,23 @@ class Track:
         if not isinstance(name, str):
             raise TypeError(f"name must be a str, got {type(name).__name__}")
         try:
-            pts = _builtin_points(name)
+            pts = shapes.builtin_points(name)
         except KeyError:
             raise ValueError(f"name must be one of {BUILTIN_TRACKS}, got {name!r}") from None
         return cls(pts, closed=True, name=name)
+
+    @classmethod
+    def variant(cls, name: str, seed: int) -> "Track":
+        """A seeded random smooth variant of built-in track ``name`` (:mod:`rtcldl.sim.shapes`),
+        named ``"<name>~<seed>"``."""
+        if name not in BUILTIN_TRACKS:
+            raise ValueError(f"name must be one of {BUILTIN_TRACKS}, got {name!r}")
+        return cls(shapes.variant_points(name, seed), closed=True, name=f"{name}~{seed}")
+
+    @classmethod
+    def random(cls, seed: int) -> "Track":
+        """A seeded random smooth closed track (:mod:`rtcldl.sim.shapes`), named ``"random~<seed>"``."""
+        return cls(shapes.random_points(seed), closed=True, name=f"random~{seed}")
 
     @classmethod
     def straight(cls, length: float = 600.0, name: str = "straight") -> "Track":
@@ -252,10 +242,53 @@ class Track:
         raise TypeError(f"track must be a name, a path or a Track, got {type(spec).__name__}")
 
     # ---------------------------------------------------------------- geometry
-    def start_pose(self) -> tuple[float, float, float]:
-        """Pose ``(x, y, heading)`` at the first point, facing along the line."""
-        p0, p1 = self.points[0], self.points[1]
+    def start_pose(self, at: float = 0.0) -> tuple[float, float, float]:
+        """Pose ``(x, y, heading)`` on the line, facing along it.
+
+        ``at`` is the fraction of the track's length from its first point
+        (0: the first point; closed tracks wrap, open ones clip to the last segment).
+        """
+        if isinstance(at, bool) or not isinstance(at, (int, float, np.floating)) or not math.isfinite(at):
+            raise ValueError(f"at must be a finite number, got {at!r}")
+        n = len(self.points)
+        i = int(math.floor((at % 1.0 if self.closed else min(max(at, 0.0), 1.0)) * n))
+        i = min(i, n - 2) if not self.closed else i % n
+        p0, p1 = self.points[i], self.points[(i + 1) % n]
         return float(p0[0]), float(p0[1]), math.atan2(p1[1] - p0[1], p1[0] - p0[0])
+
+    def locate(self, xy: "np.typing.ArrayLike") -> tuple[np.ndarray, np.ndarray]:
+        """Distance (cm) from each point ``xy`` (shape (n, 2)) to the centreline, and the
+        index of the nearest resampled centreline point.
+
+        Exact for points within a few cm of the line (the nearest vertex is found with a
+        k-d tree, then the two segments beside it are projected on); far from the line it
+        is exact whenever the nearest segment touches the nearest vertex.
+        """
+        from scipy.spatial import cKDTree
+
+        q = np.asarray(xy, dtype=np.float64)
+        if q.ndim != 2 or q.shape[1] != 2:
+            raise ValueError(f"xy must have shape (n, 2), got {q.shape}")
+        tree = getattr(self, "_tree", None)
+        if tree is None:
+            tree = self._tree = cKDTree(self.points)
+        _, idx = tree.query(q)
+        p = self.points
+        n = len(p)
+        best = np.full(len(q), np.inf)
+        for j0 in (idx - 1, idx):  # the segments (j0, j0+1) that touch the nearest vertex
+            if self.closed:
+                a, b = p[j0 % n], p[(j0 + 1) % n]
+                ok = np.ones(len(q), dtype=bool)
+            else:
+                ok = (j0 >= 0) & (j0 + 1 < n)
+                a, b = p[np.clip(j0, 0, n - 1)], p[np.clip(j0 + 1, 0, n - 1)]
+            d = b - a
+            dd = np.maximum((d * d).sum(axis=1), 1e-300)
+            t = np.clip(((q - a) * d).sum(axis=1) / dd, 0.0, 1.0)
+            dist = np.hypot(*(q - a - t[:, None] * d).T)
+            best = np.where(ok, np.minimum(best, dist), best)
+        return best, idx
 
     def curvature(self) -> np.ndarray:
         """Signed curvature (1/cm) at each resampled point (closed tracks wrap)."""

@@ -5,8 +5,11 @@ Per step ``t`` (the order a real controller runs in):
 1. the sensors have been read at the current pose: ``E_t`` and ``P_t``;
 2. the learner (if any) learns from ``E_t`` and returns ``A_P(t)``
    (:class:`rtcldl.ClosedLoopLearner`, ``lag=1``);
-3. the wheels get ``V_R = V0 + alpha E_t + beta A_P(t)``,
-   ``V_L = V0 - alpha E_t - beta A_P(t)`` and the world advances by ``dt``.
+3. the reflex term is ``r_t = E_t`` (the paper's P reflex), or a
+   :class:`~rtcldl.sim.controllers.PID` on ``E`` alone;
+4. the wheels get ``V_R = V0 + alpha r_t + beta A_P(t)``,
+   ``V_L = V0 - alpha r_t - beta A_P(t)`` and the world advances by ``dt``
+   (through its actuator: delay and motor lag, if the config has them).
 
 A trial ends after ``steps`` steps, or earlier when the robot has lost the
 line (no sensor saw it for ``lost_line_patience`` steps) or the learner
@@ -24,12 +27,13 @@ from typing import Any
 import numpy as np
 
 from rtcldl.sim.config import LearnerConfig, SimConfig
-from rtcldl.sim.metrics import mean_abs, rms, success_step
+from rtcldl.sim.controllers import PID
+from rtcldl.sim.metrics import mean_abs, rms, sensor_midpoints, success_step, tail_rms
 from rtcldl.sim.world import TrackLike, World
 
 __all__ = ["TrialResult", "make_learner", "run_trial", "trial", "MODES"]
 
-MODES = ("reflex", "learn")
+MODES = ("reflex", "learn", "pid")
 
 
 def make_learner(n_predictors: int, learning_rate: float, seed: int,
@@ -80,6 +84,11 @@ class TrialResult:
         The first layer's weights at the end.
     lost_line, diverged : bool
         Why a trial ended early (if it did).
+    line_distance : ndarray (steps_run,)
+        Distance (cm) of the error sensors' midpoint from the centreline at each ``pose``.
+    success_distance : float
+        The largest line distance a success stretch may have (cm;
+        ``SimConfig.error_half_spacing``: the line's centre between the error sensors).
     """
 
     mode: str
@@ -100,6 +109,8 @@ class TrialResult:
     diverged: bool = False
     wall_time_s: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
+    line_distance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    success_distance: float = math.inf
 
     @property
     def steps_run(self) -> int:
@@ -112,13 +123,32 @@ class TrialResult:
         return rms(self.error)
 
     @property
+    def tail_rms_error(self) -> float:
+        """RMS of ``E`` over the last half of the steps run."""
+        return tail_rms(self.error)
+
+    @property
     def mean_abs_error(self) -> float:
         """Mean ``|E|`` over the trial."""
         return mean_abs(self.error)
 
+    @property
+    def line_distance_rms_cm(self) -> float:
+        """RMS distance (cm) of the error sensors' midpoint from the line."""
+        return rms(self.line_distance)
+
+    @property
+    def line_distance_max_cm(self) -> float:
+        """Largest distance (cm) of the error sensors' midpoint from the line."""
+        return float(self.line_distance.max()) if self.line_distance.size else float("nan")
+
     def success_step(self, reflex_mean_abs: float) -> int | None:
-        """See :func:`rtcldl.sim.metrics.success_step`."""
-        return success_step(self.error, reflex_mean_abs)
+        """See :func:`rtcldl.sim.metrics.success_step`: on ``|E|``, on the line
+        (``success_distance``), and None for a trial that lost the line."""
+        if len(self.line_distance) != self.steps_run:
+            raise ValueError("line_distance must have one value per step run")
+        return success_step(self.error, reflex_mean_abs, distance=self.line_distance,
+                            max_distance=self.success_distance, lost=self.lost_line)
 
     def write_csv(self, path: "str | os.PathLike[str]", dt: float) -> None:
         """Per-step traces: step, time, pose, E, A_P, wheel speeds and the weight distance
@@ -142,7 +172,7 @@ class TrialResult:
 
 
 def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_every: int = 10,
-              mode: str | None = None) -> TrialResult:
+              mode: str | None = None, controller: PID | None = None) -> TrialResult:
     """Run the closed loop from the world's current pose.
 
     Parameters
@@ -157,7 +187,10 @@ def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_ev
     record_every : int
         Record the weight distance every this many steps (it costs more than a tick).
     mode : str, optional
-        Label for the result (default: "reflex" without a learner, else "learn").
+        Label for the result (default: "learn" with a learner, else "pid" with a
+        controller, else "reflex").
+    controller : PID, optional
+        Replaces the reflex term ``E_t`` by ``controller.step(E_t)`` (it is reset first).
     """
     if not isinstance(world, World):
         raise TypeError(f"world must be a World, got {type(world).__name__}")
@@ -166,6 +199,8 @@ def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_ev
     if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) \
             or record_every < 1:
         raise ValueError(f"record_every must be an int >= 1, got {record_every!r}")
+    if controller is not None and not isinstance(controller, PID):
+        raise TypeError(f"controller must be a PID or None, got {type(controller).__name__}")
     from rtcldl import DivergenceError
 
     cfg = world.config
@@ -187,6 +222,10 @@ def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_ev
     wd_steps = np.zeros(n_rec, dtype=np.int64)
     step_world = world.step
     learn_step = learner.step if learner is not None else None
+    reflex = None
+    if controller is not None:
+        controller.reset()
+        reflex = controller.step
     e, p = world.error, world.predictors
     x, y, th = world.pose
     lost = diverged = False
@@ -199,14 +238,14 @@ def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_ev
             except DivergenceError:
                 diverged = True
                 break
-            u = alpha * e + beta * a
+            u = alpha * (e if reflex is None else reflex(e)) + beta * a
             if t % record_every == record_every - 1:
                 wd[k] = net.weight_distance()
                 wd_steps[k] = t
                 k += 1
         else:
             a = 0.0
-            u = alpha * e
+            u = alpha * (e if reflex is None else reflex(e))
         vl = v0 - u
         vr = v0 + u
         put_e(e)
@@ -227,21 +266,26 @@ def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_ev
     first = None
     if net is not None:
         first = net.weights[0]
+    dist = world.track.locate(sensor_midpoints(pose, cfg.error_ahead))[0] if len(pose) else np.zeros(0)
+    if mode is None:
+        mode = "learn" if learner is not None else ("pid" if controller is not None else "reflex")
     return TrialResult(
-        mode=mode or ("reflex" if learner is None else "learn"), track=world.track.name,
+        mode=mode, track=world.track.name,
         engine=world.engine, seed=world.seed,
         learning_rate=float(net.learning_rate[0]) if net is not None else 0.0, steps=int(steps),
         error=np.asarray(err, dtype=np.float64), action=np.asarray(act, dtype=np.float64),
         pose=pose, v_left=np.asarray(vls, dtype=np.float64), v_right=np.asarray(vrs, dtype=np.float64),
         wd_steps=wd_steps[:k], weight_distance=wd[:k], first_layer=first, lost_line=lost,
-        diverged=diverged, wall_time_s=wall)
+        diverged=diverged, wall_time_s=wall, line_distance=dist,
+        success_distance=float(cfg.error_half_spacing))
 
 
 def trial(track: TrackLike = "wavy", mode: str = "learn", learning_rate: float = 1e-2,
           steps: int = 5000, seed: int = 0, engine: str = "kinematic",
           config: SimConfig | None = None, learner_config: LearnerConfig | None = None,
-          record_every: int = 10) -> TrialResult:
-    """Build a world (and a learner for ``mode="learn"``) and run one trial.
+          record_every: int = 10, kp: float = 1.0, ki: float = 0.0, kd: float = 0.0) -> TrialResult:
+    """Build a world (and a learner for ``mode="learn"``, a :class:`PID` with gains
+    ``kp, ki, kd`` for ``mode="pid"``) and run one trial.
 
     The seed sets both the world's noise generator and the network's initial weights.
     """
@@ -251,7 +295,8 @@ def trial(track: TrackLike = "wavy", mode: str = "learn", learning_rate: float =
     learner = None
     if mode == "learn":
         learner = make_learner(world.config.n_predictors, learning_rate, seed, learner_config)
-    res = run_trial(world, learner, steps, record_every=record_every, mode=mode)
-    if mode == "reflex":
+    pid = PID(kp, ki, kd, dt=world.config.dt) if mode == "pid" else None
+    res = run_trial(world, learner, steps, record_every=record_every, mode=mode, controller=pid)
+    if mode != "learn":
         res.learning_rate = 0.0
     return res

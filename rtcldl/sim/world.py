@@ -85,6 +85,12 @@ class World:
         self._see = config.line_threshold
         self._lim = None if math.isinf(config.wheel_speed_limit) else config.wheel_speed_limit
         self._drive = make_drive(config, engine)
+        # actuator: a FIFO of commanded speeds (the delay) and each wheel's lagged speed
+        self._delay = config.actuation_delay
+        self._lag_gain = (1.0 - math.exp(-config.dt / config.motor_time_constant)
+                          if config.motor_time_constant > 0 else 1.0)
+        self._fifo = [(0.0, 0.0)] * self._delay
+        self._wheels = (0.0, 0.0)
         self.error = 0.0
         self.last_pose = (0.0, 0.0, 0.0)
         self.steps_without_line = 0
@@ -116,11 +122,19 @@ class World:
         """True once no sensor has seen the line for ``lost_line_patience`` steps."""
         return self.steps_without_line >= self.config.lost_line_patience
 
+    @property
+    def wheel_state(self) -> tuple[float, float]:
+        """``(V_L, V_R)`` (cm/s) the wheels turned at during the last :meth:`step`
+        (after the clip, the actuation delay and the motor lag; 0 after :meth:`place`)."""
+        return self._wheels
+
     # ---------------------------------------------------------------- actions
     def place(self, x: float, y: float, heading: float) -> tuple[float, np.ndarray]:
         """Put the robot at rest at a pose and read the sensors; returns ``(E, P)``."""
         x, y, heading = _finite("x", x), _finite("y", y), _finite("heading", heading)
         self._drive.place(x, y, heading)
+        self._fifo = [(0.0, 0.0)] * self._delay  # at rest: no command in flight
+        self._wheels = (0.0, 0.0)
         self.steps_without_line = 0
         return self.sense()
 
@@ -160,6 +174,13 @@ class World:
 
         Speeds beyond ``config.wheel_speed_limit`` are clipped.  Returns
         ``(E, P)`` (``P`` is the world's buffer, see the class notes).
+
+        With ``config.actuation_delay = d`` the speeds of this call drive the
+        wheels from the ``d``-th call after it on; with
+        ``config.motor_time_constant = tau > 0`` each wheel's speed follows
+        that (delayed) command through a first-order lag (see
+        :mod:`rtcldl.sim.config`, "Actuator").  The latency lives here so that
+        every controller that drives the world sees the same plant.
         """
         lim = self._lim
         v_left = float(v_left)
@@ -169,6 +190,16 @@ class World:
         if lim is not None:
             v_left = min(max(v_left, -lim), lim)
             v_right = min(max(v_right, -lim), lim)
+        if self._delay:
+            fifo = self._fifo
+            fifo.append((v_left, v_right))
+            v_left, v_right = fifo.pop(0)
+        if self._lag_gain != 1.0:
+            a = self._lag_gain
+            wl, wr = self._wheels
+            v_left = wl + a * (v_left - wl)
+            v_right = wr + a * (v_right - wr)
+        self._wheels = (v_left, v_right)
         x, y, theta = self._drive.drive(v_left, v_right)
         return self._sense(x, y, theta)
 
