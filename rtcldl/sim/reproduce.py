@@ -1,217 +1,285 @@
-"""The paper's simulation study, end to end (``rtcldl reproduce``).
+"""The paper's simulation study, end to end (``rtcldl reproduce``): planning and running.
 
-Experiments (each trial a fresh robot, filter bank and network; repeat ``r``
-uses world seed ``r`` (sensor noise) and network seed ``r`` unless stated):
+Experiments (every trial a fresh robot, filter bank and network):
 
-``main``      reflex-only and learning at eta = 1e-2 on the default track (Fig. sim A-D),
-``sweep``     learning at eta in {1e-5 .. 1e-1} (Fig. box B, C); its eta = 1e-2 trials
-              are the ``main`` learning trials,
-``seeds``     network seeds 0-4 at eta = 1e-2, each over the same noise seeds (Fig. box A),
-``tracks``    reflex and learning at eta = 1e-2 on every built-in track,
-``transfer``  learn on one built-in track, then run frozen on another,
-``inits``     learning at eta = 1e-2 with other network initialisations (an ablation
-              that shows why the default init was chosen).
+``grid``      the PID baseline's grid search, on each built-in track (the exact track, start
+              at its first point); the best gains by tail RMS among the grid points that
+              follow the line become that track's baseline,
+``tracks``    on every built-in track, ``repeats`` worlds: repeat 0 is the built-in track
+              from its first point, repeat ``r >= 1`` a seeded variant of its shape
+              (:meth:`Track.variant`) from a seeded random start; on each world the reflex,
+              the best PID and learning at ``MAIN_ETA`` (network seed ``r``),
+``sweep``     learning at every eta of the sweep on the main track's worlds,
+``seeds``     network seeds 0..n_seeds-1 on the main track's first ``seed_repeats`` worlds,
+``inits``     other initialisations (the reference library's among them) on the main track,
+``transfer``  learn on the main track (the built-in one), freeze, then run on the other
+              built-in tracks and on ``n_random`` seeded random tracks never trained on,
+              beside the reflex and the main track's best PID there.
 
-:func:`run_study` runs a :class:`Plan` on a process pool ("spawn": safe on
-every platform) and returns a JSON-friendly dict; :mod:`rtcldl.sim.report`
-turns it into verdicts and ``results.md``; :mod:`rtcldl.sim.figures` draws it.
+Every trial that is compared with the reflex runs on the same world (track, start, noise
+seed) as its reflex reference.  :func:`run_study` runs the jobs on a process pool
+("spawn": safe everywhere) and returns a typed :class:`~rtcldl.sim.records.Study`;
+:mod:`rtcldl.sim.claims` judges it, :mod:`rtcldl.sim.report` writes it and
+:mod:`rtcldl.sim.figures` draws it.
 """
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import os
 import time
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Callable, Optional
 
 import numpy as np
 
 from rtcldl.sim.config import LearnerConfig, SimConfig
-from rtcldl.sim.metrics import success_step
+from rtcldl.sim.records import (MAIN_ETA, REFERENCE_INIT, SWEEP_ETAS, Study, TrialRecord,
+                                TrialSpec)
 from rtcldl.sim.track import BUILTIN_TRACKS, DEFAULT_TRACK
 
-__all__ = ["Plan", "full_plan", "quick_plan", "run_study", "trial_specs"]
+__all__ = ["Plan", "full_plan", "quick_plan", "run_study", "plan_jobs", "grid_jobs", "best_pid",
+           "follow_distance", "make_track"]
 
-SWEEP_ETAS = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
-MAIN_ETA = 1e-2
 #: (label, init, per-layer scales; 0 = a zero layer) compared with the default in ``inits``
 INIT_VARIANTS: tuple[tuple[str, str, tuple[float, ...]], ...] = (
-    ("all-positive U[0, 0.1] (reference-style)", "uniform", (0.1, 0.1, 0.1)),
+    REFERENCE_INIT,
     ("small hidden U[-0.3, 0.3], zero output", "uniform_symmetric", (0.3, 0.3, 0.0)),
     ("U[-1, 1] hidden, random output U[-0.01, 0.01]", "uniform_symmetric", (1.0, 1.0, 0.01)),
 )
+#: The PID grid (``kp``, ``ki`` per s, ``kd`` in s; gains in units of alpha).
+PID_GRID = ((0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0), (0.0, 3.0, 5.0, 10.0, 20.0, 30.0, 50.0),
+            (0.0, 0.02, 0.04, 0.07, 0.1, 0.15))
 
 
 @dataclass(frozen=True)
 class Plan:
-    """Sizes of the study.
-
-    Parameters
-    ----------
-    steps : int
-        Steps per trial.
-    repeats : int
-        Repeats per condition of ``main``, ``sweep`` and ``tracks``.
-    seed_repeats : int
-        Noise repeats per network seed in ``seeds``.
-    n_seeds : int
-        Network seeds 0..n_seeds-1 in ``seeds``.
-    transfer_pairs : tuple of (str, str)
-        ``(train_track, test_track)`` pairs.
-    transfer_repeats : int
-        Repeats per pair.
-    etas : tuple of float
-        The learning-rate sweep.
-    """
+    """Sizes of the study (see the module docstring for the experiments)."""
 
     steps: int = 10000
     repeats: int = 10
     seed_repeats: int = 10
     n_seeds: int = 5
-    transfer_pairs: tuple[tuple[str, str], ...] = tuple(
-        (a, b) for a in BUILTIN_TRACKS for b in BUILTIN_TRACKS if a != b)
-    transfer_repeats: int = 5
     etas: tuple[float, ...] = SWEEP_ETAS
     init_variants: tuple[tuple[str, str, tuple[float, ...]], ...] = INIT_VARIANTS
     track: str = DEFAULT_TRACK
     tracks: tuple[str, ...] = BUILTIN_TRACKS
+    pid_grid: tuple[tuple[float, ...], ...] = PID_GRID
+    grid_steps: int = 5000
+    transfer_repeats: int = 3
+    n_random: int = 10
+    transfer_steps: int = 4000
     record_every: int = 25
     name: str = "full"
 
 
 def full_plan() -> Plan:
-    """The paper's protocol: 10 repeats per condition, 10000-step trials (500 s, ~30 laps).
-
-    The paper ran "trials of 1000+ steps".  At eta = 1e-3 learning needs up to
-    ~7300 steps to meet the success condition, so 5000-step trials ended one
-    of fifty eta >= 1e-3 trials before it could; 10000 steps let every trial
-    show whether it converges (the full study still takes ~25 s on 2 cores)."""
+    """The paper's protocol: 10 repeats per condition, 10000-step trials."""
     return Plan()
 
 
 def quick_plan() -> Plan:
-    """A first look in well under 30 s: 3 repeats of shorter trials."""
-    return Plan(steps=3000, repeats=3, seed_repeats=2, transfer_pairs=(("wavy", "twisty"),
-                ("twisty", "wavy")), transfer_repeats=1, init_variants=INIT_VARIANTS[:1],
+    """A first look in well under a minute: 3 repeats of shorter trials, a small PID grid."""
+    return Plan(steps=3000, repeats=3, seed_repeats=2, init_variants=INIT_VARIANTS[:1],
+                pid_grid=((0.75, 1.0, 1.5), (0.0, 10.0, 20.0), (0.0, 0.04, 0.07)),
+                grid_steps=3000, transfer_repeats=1, n_random=10, transfer_steps=1500,
                 name="quick")
 
 
-def trial_specs(plan: Plan) -> list[dict[str, Any]]:
-    """Every trial of a plan as a picklable dict (see :func:`_run_spec`)."""
-    specs: list[dict[str, Any]] = []
+def follow_distance(config: SimConfig) -> float:
+    """A trial "follows the line" when it never loses it and the error sensors' midpoint
+    stays within this many cm of the centreline (``error_half_spacing + line_width / 2``:
+    the line still under one of the error sensors)."""
+    return config.error_half_spacing + 0.5 * config.line_width
 
-    def add(**kw: Any) -> None:
-        kw.setdefault("steps", plan.steps)
-        kw.setdefault("record_every", plan.record_every)
-        kw.setdefault("keep", ())
-        kw["id"] = len(specs)
-        specs.append(kw)
 
-    for track in plan.tracks:
+def _start(shape: str, r: int) -> float:
+    if r == 0:
+        return 0.0
+    rng = np.random.default_rng([r, sum(map(ord, shape))])
+    return float(rng.uniform())
+
+
+def _world_spec(shape: str, r: int) -> dict:
+    return {"shape": shape, "variant": None if r == 0 else r, "start": _start(shape, r),
+            "world_seed": r}
+
+
+def grid_jobs(plan: Plan) -> list[list[TrialSpec]]:
+    """The PID grid, one job per built-in track and chunk of grid points."""
+    pts = list(itertools.product(*plan.pid_grid))
+    jobs = []
+    for shape in plan.tracks:
+        specs = [TrialSpec(exp="grid", mode="pid", pid=tuple(map(float, g)), steps=plan.grid_steps,
+                           **_world_spec(shape, 0)) for g in pts]
+        jobs += [specs[i:i + 24] for i in range(0, len(specs), 24)]
+    return jobs
+
+
+def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]]) -> list[list[TrialSpec]]:
+    """Every trial after the grid, grouped into jobs; each job's first trial is the reflex
+    reference of the world the job's other trials share (a transfer job: of each test world)."""
+    jobs: list[list[TrialSpec]] = []
+    s = plan.steps
+    for shape in plan.tracks:
         for r in range(plan.repeats):
-            keep = ("error", "pose") if (track == plan.track and r == 0) else (
-                ("error",) if track == plan.track else ())
-            add(exp="reflex", track=track, mode="reflex", eta=0.0, world_seed=r, net_seed=r,
-                keep=keep)
-    for eta in plan.etas:
-        for r in range(plan.repeats):
-            keep: tuple[str, ...] = ()
-            if eta == MAIN_ETA:
-                keep = ("error", "wd", "w0") + (("pose",) if r == 0 else ())
-            add(exp="sweep", track=plan.track, mode="learn", eta=eta, world_seed=r, net_seed=r,
-                keep=keep)
-    for track in plan.tracks:
-        if track == plan.track:
-            continue  # the sweep's eta = 1e-2 trials
-        for r in range(plan.repeats):
-            add(exp="tracks", track=track, mode="learn", eta=MAIN_ETA, world_seed=r, net_seed=r)
-    for s in range(plan.n_seeds):
-        for r in range(plan.seed_repeats):
-            add(exp="seeds", track=plan.track, mode="learn", eta=MAIN_ETA, world_seed=100 + r,
-                net_seed=s)
-    for r in range(plan.seed_repeats):  # reflex references for the seeds' noise seeds
-        add(exp="reflex", track=plan.track, mode="reflex", eta=0.0, world_seed=100 + r,
-            net_seed=0)
-    for train, test in plan.transfer_pairs:
-        for r in range(plan.transfer_repeats):
-            add(exp="transfer", track=test, train_track=train, mode="frozen", eta=MAIN_ETA,
-                world_seed=r, net_seed=r)
-    for label, init, scale in plan.init_variants:
-        for r in range(plan.repeats):
-            add(exp="inits", variant=label, init=init, init_scale=tuple(scale), track=plan.track,
-                mode="learn", eta=MAIN_ETA, world_seed=r, net_seed=r)
-    return specs
+            w = _world_spec(shape, r)
+            main = shape == plan.track
+            job = [TrialSpec(exp="tracks", mode="reflex", steps=s, keep=("error", "pose") if main and r == 0 else (),
+                             **w),
+                   TrialSpec(exp="tracks", mode="pid", pid=pid_gains[shape], steps=s,
+                             keep=("error", "pose") if main and r == 0 else (), **w),
+                   TrialSpec(exp="tracks", mode="learn", eta=MAIN_ETA, net_seed=r, steps=s,
+                             keep=(("error", "wd", "w0") + (("pose", "action") if r == 0 else ()))
+                             if main else (), **w)]
+            if main:
+                job += [TrialSpec(exp="sweep", mode="learn", eta=e, net_seed=r, steps=s, **w)
+                        for e in plan.etas if e != MAIN_ETA]
+                if r < plan.seed_repeats:
+                    job += [TrialSpec(exp="seeds", mode="learn", eta=MAIN_ETA, net_seed=n, steps=s, **w)
+                            for n in range(plan.n_seeds)]
+                job += [TrialSpec(exp="inits", mode="learn", eta=MAIN_ETA, net_seed=r, init=v, steps=s,
+                                  keep=("wd",), **w) for v in plan.init_variants]
+            jobs.append(job)
+    tests = [(t, None) for t in plan.tracks if t != plan.track] + [("random", k) for k in range(plan.n_random)]
+    for r in range(plan.transfer_repeats):
+        job = []
+        for shape, k in tests:
+            w = {"shape": shape, "variant": k, "start": 0.0, "world_seed": r}
+            job += [TrialSpec(exp="transfer", mode="reflex", steps=plan.transfer_steps, **w),
+                    TrialSpec(exp="transfer", mode="pid", pid=pid_gains[plan.track],
+                              steps=plan.transfer_steps, **w),
+                    TrialSpec(exp="transfer", mode="frozen", eta=MAIN_ETA, net_seed=r,
+                              train_track=plan.track, train_steps=s, steps=plan.transfer_steps, **w)]
+        jobs.append(job)
+    return jobs
 
 
-_CACHE: dict[Any, Any] = {}
+_CACHE: dict = {}
 
 
-def _world(track: str, config: SimConfig, seed: int):
-    """A World, re-using this process's raster of the track."""
+def make_track(spec: TrialSpec):
+    """The :class:`Track` of a spec (built-in, variant or random)."""
     from rtcldl.sim.track import Track
+
+    if spec.variant is None:
+        return Track.builtin(spec.shape)
+    if spec.shape == "random":
+        return Track.random(spec.variant)
+    return Track.variant(spec.shape, spec.variant)
+
+
+def _world(spec: TrialSpec, config: SimConfig):
+    """A World on the spec's track at its start, re-using this process's track and raster."""
     from rtcldl.sim.world import World
 
-    key = (track, config)
+    key = (spec.track, config)
     if key not in _CACHE:
-        tr = Track.resolve(track)
+        if len(_CACHE) > 64:
+            _CACHE.clear()
+        tr = make_track(spec)
         _CACHE[key] = (tr, tr.rasterise(config))
     tr, raster = _CACHE[key]
-    return World(config, track=tr, seed=seed, raster=raster)
+    world = World(config, track=tr, seed=spec.world_seed, raster=raster)
+    if spec.start:
+        world.place(*tr.start_pose(spec.start))
+    return world
 
 
-def _run_spec(job: tuple[dict[str, Any], SimConfig, LearnerConfig]) -> dict[str, Any]:
-    """Run one trial spec (in a worker process); returns a compact, picklable summary."""
-    from rtcldl.sim.trial import make_learner, run_trial
+def _learner(spec: TrialSpec, config: SimConfig, lconfig: LearnerConfig):
+    from rtcldl.sim.trial import make_learner
 
-    spec, config, lconfig = job
-    if "init" in spec:
-        lconfig = dataclasses.replace(lconfig, init=spec["init"], init_scale=spec["init_scale"])
-    t0 = time.perf_counter()
-    out: dict[str, Any] = {k: v for k, v in spec.items() if k != "keep"}
-    learner = None
-    if spec["mode"] != "reflex":
-        learner = make_learner(config.n_predictors, spec["eta"], spec["net_seed"], lconfig)
-    if spec["mode"] == "frozen":
-        train = run_trial(_world(spec["train_track"], config, spec["world_seed"]), learner,
-                          spec["steps"], record_every=spec["steps"])
-        out["train_rms"] = train.rms_error
-        out["train_lost_line"] = train.lost_line or train.diverged
-        learner.learning = False
-        learner.reset()
-    res = run_trial(_world(spec["track"], config, spec["world_seed"]), learner, spec["steps"],
-                    record_every=spec["record_every"])
-    out.update(steps_run=res.steps_run, rms=res.rms_error, mean_abs=res.mean_abs_error,
-               lost_line=bool(res.lost_line), diverged=bool(res.diverged),
-               mean_abs_action=float(np.mean(np.abs(res.action))) if res.steps_run else 0.0)
-    keep = spec["keep"]
-    if "error" in keep:
-        out["error"] = res.error.astype(np.float32)
-    if "pose" in keep:
-        out["pose"] = res.pose.astype(np.float32)
-    if learner is not None and len(res.wd_steps):
-        out["wd_final"] = res.weight_distance[-1]
-    if "wd" in keep and learner is not None:
-        out["wd_steps"] = res.wd_steps
-        out["wd"] = res.weight_distance
-    if "w0" in keep and learner is not None:
-        out["w0"] = res.first_layer
-        out["w0_init"] = learner.network.initial_weights[0]
-        # the network's small-signal gain from each input to A_P (tanh' = 1 at u = 0)
-        gain = np.eye(1)
-        for w in reversed(learner.network.weights):
-            gain = gain @ w
-        out["input_gain"] = gain[0]
-    # the success test needs the whole |E| trace; keep its moving average's verdict inputs small
-    out["abs_error_trace"] = np.abs(res.error).astype(np.float32)
-    out["wall_s"] = time.perf_counter() - t0
+    if spec.init is not None:
+        lconfig = dataclasses.replace(lconfig, init=spec.init[1], init_scale=tuple(spec.init[2]))
+    return make_learner(config.n_predictors, spec.eta, spec.net_seed, lconfig)
+
+
+def _run_job(job: tuple[list[TrialSpec], SimConfig, LearnerConfig]) -> list[TrialRecord]:
+    """Run one job (in a worker process); returns its records, success steps attached."""
+    from rtcldl.sim.controllers import PID
+    from rtcldl.sim.trial import run_trial
+
+    specs, config, lconfig = job
+    out: list[TrialRecord] = []
+    trained = None  # (train spec key, learner, train result) for frozen trials
+    reflex: dict = {}
+    for spec in specs:
+        t0 = time.perf_counter()
+        learner = pid = None
+        train_tail, train_lost = None, False
+        if spec.mode == "learn":
+            learner = _learner(spec, config, lconfig)
+        elif spec.mode == "pid":
+            pid = PID(*spec.pid, dt=config.dt)
+        elif spec.mode == "frozen":
+            if trained is None:
+                learner = _learner(spec, config, lconfig)
+                home = dataclasses.replace(spec, shape=spec.train_track, variant=None, start=0.0)
+                res = run_trial(_world(home, config), learner, spec.train_steps,
+                                record_every=spec.train_steps)
+                learner.learning = False
+                trained = (learner, res)
+            learner, res = trained
+            learner.reset()
+            train_tail, train_lost = res.tail_rms_error, bool(res.lost_line or res.diverged)
+        res = run_trial(_world(spec, config), learner, spec.steps, controller=pid,
+                        record_every=spec.steps if spec.mode == "frozen" else 25)
+        rec = TrialRecord(
+            spec=spec, steps_run=res.steps_run, rms=res.rms_error, tail_rms=res.tail_rms_error,
+            mean_abs=res.mean_abs_error, line_distance_rms_cm=res.line_distance_rms_cm,
+            line_distance_max_cm=res.line_distance_max_cm, lost_line=bool(res.lost_line),
+            diverged=bool(res.diverged), train_tail_rms=train_tail, train_lost=train_lost,
+            mean_abs_action=float(np.mean(np.abs(res.action))) if res.steps_run else 0.0,
+            wd_final=res.weight_distance[-1].copy() if len(res.wd_steps) else None)
+        if spec.mode == "reflex":
+            reflex[spec.world_key] = rec
+        ref = reflex.get(spec.world_key)
+        if ref is not None:
+            rec.reflex_mean_abs, rec.reflex_rms, rec.reflex_tail_rms = ref.mean_abs, ref.rms, ref.tail_rms
+            if ref.mean_abs > 0 and not ref.failed:
+                rec.success_step = res.success_step(ref.mean_abs)
+                if rec.train_lost:
+                    rec.success_step = None
+        keep = spec.keep
+        if "error" in keep:
+            rec.arrays["error"] = res.error.astype(np.float32)
+        if "pose" in keep:
+            rec.arrays["pose"] = res.pose.astype(np.float32)
+        if "action" in keep:
+            rec.arrays["action"] = res.action.astype(np.float32)
+        if "wd" in keep and len(res.wd_steps):
+            rec.arrays["wd_steps"], rec.arrays["wd"] = res.wd_steps, res.weight_distance
+        if "w0" in keep and learner is not None:
+            rec.arrays["w0"] = res.first_layer
+            rec.arrays["w0_init"] = learner.network.initial_weights[0]
+            gain = np.eye(1)  # the linearised network's gain from each input to A_P
+            for w in reversed(learner.network.weights):
+                gain = gain @ w
+            rec.arrays["input_gain"] = gain[0]
+        rec.wall_s = time.perf_counter() - t0
+        out.append(rec)
     return out
 
 
+def best_pid(records: list[TrialRecord], config: SimConfig) -> dict[str, tuple[float, float, float]]:
+    """Per track, the grid point with the lowest tail RMS among those that follow the line
+    (:func:`follow_distance`); ties go to the earlier grid point.  The reflex ``(1, 0, 0)``
+    if no grid point follows the line."""
+    lim = follow_distance(config)
+    best: dict[str, tuple[float, tuple[float, float, float]]] = {}
+    for r in records:
+        if r.failed or not r.line_distance_max_cm <= lim:
+            continue
+        if r.shape not in best or r.tail_rms < best[r.shape][0]:
+            best[r.shape] = (r.tail_rms, r.pid)
+    shapes = {r.shape for r in records}
+    return {s: (best[s][1] if s in best else (1.0, 0.0, 0.0)) for s in sorted(shapes)}
+
+
 def _warm_up(config: SimConfig, lconfig: LearnerConfig) -> None:
-    """Compile (or load) every numba kernel of a trial once in this process, so that the
-    workers find a warm on-disk cache instead of each compiling the same kernels."""
-    from rtcldl.sim.trial import make_learner, run_trial
+    """Compile (or load) every numba kernel once here, so the workers find a warm cache."""
     from rtcldl.sim.track import Track
+    from rtcldl.sim.trial import make_learner, run_trial
     from rtcldl.sim.world import World
 
     world = World(config, track=Track.straight(200.0))
@@ -219,65 +287,63 @@ def _warm_up(config: SimConfig, lconfig: LearnerConfig) -> None:
 
 
 def _worker_init() -> None:
-    # one BLAS thread per worker: the pool already uses the cores
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+        os.environ.setdefault(var, "1")  # one BLAS thread per worker: the pool uses the cores
 
 
-def run_study(plan: Plan | None = None, *, jobs: int = 2, config: SimConfig | None = None,
-              learner_config: LearnerConfig | None = None,
-              progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
-    """Run every trial of ``plan`` on ``jobs`` processes and attach the success steps.
+def _run_jobs(jobs, pool, config, lconfig, tick) -> list[TrialRecord]:
+    work = [(j, config, lconfig) for j in jobs]
+    order = sorted(range(len(work)), key=lambda i: -sum(s.steps + s.train_steps for s in jobs[i]))
+    out: list[Optional[list[TrialRecord]]] = [None] * len(work)
+    if pool is None:
+        for i in order:
+            out[i] = _run_job(work[i])
+            tick(len(out[i]))
+    else:
+        for i, recs in zip(order, pool.imap(_run_job, [work[i] for i in order], chunksize=1)):
+            out[i] = recs
+            tick(len(recs))
+    return [r for recs in out for r in recs]
 
-    Returns a dict with ``plan``, ``config``, ``learner_config``, ``trials`` (one dict per
-    trial, in spec order; arrays kept where the figures need them) and ``wall_time_s``.
-    ``progress(done, total)`` is called after each trial.
+
+def run_study(plan: Plan | None = None, *, jobs: int = 2, preset: str = "default",
+              config: SimConfig | None = None, learner_config: LearnerConfig | None = None,
+              progress: Callable[[int, int], None] | None = None) -> Study:
+    """Run the PID grid, then every other trial of ``plan``, on ``jobs`` processes.
+
+    ``config`` defaults to ``SimConfig.preset(preset)``.  ``progress(done, total)`` is
+    called as trials finish.
     """
     plan = plan or full_plan()
-    config = config or SimConfig()
-    lconfig = learner_config or LearnerConfig()
     if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs must be an int >= 1, got {jobs!r}")
-    specs = trial_specs(plan)
-    work = [(s, config, lconfig) for s in specs]
-    # longest first: the frozen transfer trials run two trials each
-    order = sorted(range(len(work)), key=lambda i: specs[i]["mode"] != "frozen")
+    config = config or SimConfig.preset(preset)
+    lconfig = learner_config or LearnerConfig()
     t0 = time.perf_counter()
-    results: list[dict[str, Any] | None] = [None] * len(work)
-    done = 0
-    if jobs == 1:
-        for i in order:
-            results[i] = _run_spec(work[i])
-            done += 1
-            if progress:
-                progress(done, len(work))
-    else:
+    g_jobs = grid_jobs(plan)
+    n_later = sum(map(len, plan_jobs(plan, {t: (1.0, 0.0, 0.0) for t in plan.tracks})))
+    total = sum(map(len, g_jobs)) + n_later
+    done = [0]
+
+    def tick(n: int) -> None:
+        done[0] += n
+        if progress:
+            progress(done[0], total)
+
+    pool = None
+    if jobs > 1:
         import multiprocessing as mp
 
         _warm_up(config, lconfig)
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(jobs, initializer=_worker_init) as pool:
-            for res in pool.imap_unordered(_run_spec, [work[i] for i in order], chunksize=1):
-                results[res["id"]] = res
-                done += 1
-                if progress:
-                    progress(done, len(work))
-    trials = [r for r in results if r is not None]
-    _attach_success(trials)
-    return {"plan": dataclasses.asdict(plan), "config": config.to_dict(),
-            "learner_config": lconfig.to_dict(), "trials": trials,
-            "wall_time_s": time.perf_counter() - t0, "jobs": jobs, "sim_config": config}
-
-
-def _attach_success(trials: list[dict[str, Any]]) -> None:
-    """Success step of every trial against the reflex trial of the same track and noise seed."""
-    ref = {(t["track"], t["world_seed"]): t for t in trials if t["mode"] == "reflex"}
-    for t in trials:
-        r = ref.get((t["track"], t["world_seed"]))
-        t["reflex_mean_abs"] = r["mean_abs"] if r is not None else None
-        t["reflex_rms"] = r["rms"] if r is not None else None
-        trace = t.pop("abs_error_trace")
-        if r is None or not r["mean_abs"] > 0:
-            t["success_step"] = None
-            continue
-        t["success_step"] = success_step(trace.astype(np.float64), float(r["mean_abs"]))
+        pool = mp.get_context("spawn").Pool(jobs, initializer=_worker_init)
+    try:
+        grid = _run_jobs(g_jobs, pool, config, lconfig, tick)
+        gains = best_pid(grid, config)
+        records = grid + _run_jobs(plan_jobs(plan, gains), pool, config, lconfig, tick)
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+    return Study(plan=plan, preset=preset if config == SimConfig.preset(preset) else "custom",
+                 config=config, learner_config=lconfig, records=records, pid_gains=gains,
+                 wall_time_s=time.perf_counter() - t0, jobs=jobs)
