@@ -10,7 +10,8 @@ from rtcldl.cli import main
 
 SIM_KEYS = {"mode": str, "steps": int, "learning_rate": float, "seed": int, "track": str,
             "rms_error": float, "mean_abs_error": float, "reflex_mean_abs_error": float,
-            "lost_line": bool, "wall_time_s": float}
+            "lost_line": bool, "wall_time_s": float, "tail_rms_error": float,
+            "line_distance_rms_cm": float, "line_distance_max_cm": float, "preset": str}
 
 
 def _json(capsys, argv):
@@ -30,6 +31,18 @@ def test_sim_json_schema_learn(capsys):
     assert d["learning_rate"] == 0.01
     assert d["rms_error"] < d["reflex_rms_error"]
     assert d["lost_line"] is False
+
+
+def test_sim_json_pid_on_the_paper_preset(capsys):
+    d = _json(capsys, ["sim", "--preset", "paper", "--mode", "pid", "--kp", "1", "--ki", "3",
+                       "--kd", "0.04", "--steps", "600", "--json"])
+    for k, t in SIM_KEYS.items():
+        assert isinstance(d[k], t), k
+    assert d["preset"] == "paper" and d["pid"] == [1.0, 3.0, 0.04] and d["learning_rate"] == 0.0
+    assert not d["lost_line"] and d["line_distance_max_cm"] < 3.0
+    # kp = 1, ki = kd = 0 is the reflex itself, bit for bit
+    r = _json(capsys, ["sim", "--preset", "paper", "--mode", "pid", "--steps", "300", "--json"])
+    assert r["rms_error"] == r["reflex_rms_error"] and r["tail_rms_error"] == r["reflex_tail_rms_error"]
 
 
 def test_sim_json_reflex_mode_and_dynamic_engine(capsys):
@@ -107,15 +120,18 @@ def test_reproduce_quick_end_to_end(tmp_path):
     d = json.loads(proc.stdout)
     assert d["plan"] == "quick" and d["n_trials"] > 20
     for name in ("fig_sim.png", "fig_box.png", "fig_tracking.png", "fig_tracks.png",
-                 "results.md", "results.json"):
+                 "fig_anticipation.png", "results.md", "results.json"):
         assert (out / name).stat().st_size > 0, name
     assert (tmp_path / "docs" / "fig.png").stat().st_size > 0
     res = json.load(open(out / "results.json"))
     verdicts = {c["verdict"] for c in res["claims"]}
-    assert verdicts <= {"reproduced", "not reproduced", "differs", "partly: in the network's gain"}
-    assert len(res["claims"]) >= 8
+    assert verdicts <= {"reproduced", "not reproduced", "partly: in the network's gain"}
+    assert len(res["claims"]) >= 15
     md = (out / "results.md").read_text()
-    assert "| # | claim | paper | measured | verdict |" in md
+    assert "| # | claim | rule | paper | measured | verdict |" in md
+    assert "Learning beats the best non-predictive controller" in md
+    assert set(res["pid_gains"]) == {"wavy", "oval", "twisty"}
+    assert {"tail_rms", "line_distance_max_cm", "tail_ratio"} <= set(res["trials"][0])
     assert "trial" in proc.stderr  # the tqdm progress bar went to stderr
     # the learning trials of the quick plan learn; reflex trials never "succeed"
     trials = res["trials"]
@@ -140,7 +156,9 @@ def test_reproduce_options_parse():
     from rtcldl.cli import build_parser
 
     a = build_parser().parse_args(["reproduce", "--quick", "--steps", "7000", "--repeats", "4",
-                                   "--jobs", "1", "--out", "x"])
-    assert (a.quick, a.steps, a.repeats, a.jobs, a.out) == (True, 7000, 4, 1, "x")
+                                   "--jobs", "1", "--out", "x", "--preset", "paper"])
+    assert (a.quick, a.steps, a.repeats, a.jobs, a.out, a.preset) == (True, 7000, 4, 1, "x", "paper")
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["reproduce", "--preset", "nope"])
     with pytest.raises(SystemExit):
         build_parser().parse_args(["reproduce", "--jobs", "0"])

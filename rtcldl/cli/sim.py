@@ -39,6 +39,22 @@ def _rate(text: str) -> float:
     return v
 
 
+def _real(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return v
+
+
+def _presets() -> tuple[str, ...]:
+    from rtcldl.sim.config import PRESETS
+
+    return tuple(PRESETS)
+
+
 def _fraction(text: str) -> float:
     v = _rate(text)
     if v >= 1:
@@ -53,8 +69,15 @@ def register(subparsers: Any) -> None:
         description="Run one line-follower trial (reflex only, or reflex + closed-loop deep "
                     "learning) and summarise it; a reflex-only run on the same track and seed "
                     "gives the reference for the success step.")
-    p.add_argument("--mode", choices=("reflex", "learn"), default="learn",
-                   help="reflex only, or with learning (default: learn)")
+    p.add_argument("--mode", choices=("reflex", "learn", "pid"), default="learn",
+                   help="reflex only, with learning, or a PID on E alone (default: learn)")
+    p.add_argument("--preset", choices=_presets(), default="default",
+                   help="world parameters: 'default', or 'paper' (the paper's reflex error "
+                        "band, with actuation delay and motor lag; see SimConfig.preset)")
+    for g, v, text in (("kp", 1.0, "proportional"), ("ki", 0.0, "integral (per s)"),
+                       ("kd", 0.0, "derivative (s)")):
+        p.add_argument(f"--{g}", type=_real, default=v,
+                       help=f"--mode pid: {text} gain in units of alpha (default: {v:g})")
     p.add_argument("--learning-rate", type=_rate, default=1e-2, metavar="ETA",
                    help="learning rate eta (default: 1e-2)")
     p.add_argument("--steps", type=_positive_int, default=5000, help="steps (default: 5000)")
@@ -75,7 +98,9 @@ def register(subparsers: Any) -> None:
                     "seeds, every built-in track, transfer) and write figures, results.md and "
                     "results.json.")
     r.add_argument("--out", default="results", metavar="DIR", help="output directory (default: results)")
-    r.add_argument("--quick", action="store_true", help="a reduced study for a first look (< 30 s)")
+    r.add_argument("--quick", action="store_true", help="a reduced study for a first look (< 60 s)")
+    r.add_argument("--preset", choices=_presets(), default="default",
+                   help="world parameters (see rtcldl sim --help; default: default)")
     r.add_argument("--jobs", type=_positive_int, default=2, metavar="N",
                    help="worker processes (default: 2)")
     r.add_argument("--steps", type=_positive_int, default=None,
@@ -97,13 +122,13 @@ def _fail(cmd: str, msg: str) -> int:
 def run_sim(args: argparse.Namespace) -> int:
     """Run ``rtcldl sim``; returns the exit code."""
     from rtcldl.sim.config import SimConfig
-    from rtcldl.sim.metrics import success_step
+    from rtcldl.sim.controllers import PID
     from rtcldl.sim.track import Track, TrackError
     from rtcldl.sim.trial import make_learner, run_trial
     from rtcldl.sim.world import World
 
     t0 = time.perf_counter()
-    config = SimConfig() if args.noise is None else SimConfig(noise_std=args.noise)
+    config = SimConfig.preset(args.preset, **({} if args.noise is None else {"noise_std": args.noise}))
     try:
         track = Track.resolve(args.track)
         raster = track.rasterise(config)
@@ -115,15 +140,17 @@ def run_sim(args: argparse.Namespace) -> int:
     def one(mode: str):
         world = World(config, track=track, engine=args.engine, seed=args.seed, raster=raster)
         learner = make_learner(config.n_predictors, args.learning_rate, args.seed) if mode == "learn" else None
-        res = run_trial(world, learner, args.steps, record_every=record, mode=mode)
-        if mode == "reflex":
+        pid = PID(args.kp, args.ki, args.kd, dt=config.dt) if mode == "pid" else None
+        res = run_trial(world, learner, args.steps, record_every=record, mode=mode, controller=pid)
+        if mode != "learn":
             res.learning_rate = 0.0
         return res
 
     reflex = one("reflex")
-    result = one("learn") if args.mode == "learn" else reflex
+    result = reflex if args.mode == "reflex" else one(args.mode)
     ref_mae = reflex.mean_abs_error
-    succ = success_step(result.error, ref_mae) if ref_mae > 0 else None
+    # no success for a lost trial, nor when the reflex reference itself lost the line
+    succ = result.success_step(ref_mae) if ref_mae > 0 and not reflex.lost_line else None
     files: list[str] = []
     if args.out:
         from rtcldl.sim.figures import trajectory_figure, trial_figures
@@ -133,23 +160,32 @@ def run_sim(args: argparse.Namespace) -> int:
         result.write_csv(trace, config.dt)
         files.append(trace)
         files += trial_figures(result, raster, args.out, config.dt, track=track)
-        if args.mode == "learn":
+        if args.mode != "reflex":
             ref_trace = os.path.join(args.out, "reflex_trace.csv")
             reflex.write_csv(ref_trace, config.dt)
             files.append(ref_trace)
             files.append(trajectory_figure(
                 raster, [(f"reflex only (RMS {reflex.rms_error:.3g})", reflex.pose, "tab:red"),
-                         (f"learning, eta = {args.learning_rate:g} (RMS {result.rms_error:.3g})",
+                         ((f"learning, eta = {args.learning_rate:g}" if args.mode == "learn" else
+                           f"PID ({args.kp:g}, {args.ki:g}, {args.kd:g})") + f" (RMS {result.rms_error:.3g})",
                           result.pose, "tab:blue")],
                 os.path.join(args.out, "trajectory_vs_reflex.png"), title=f"track '{track.name}'",
                 track=track))
     summary = {
         "mode": args.mode, "steps": args.steps, "steps_run": result.steps_run,
         "learning_rate": args.learning_rate if args.mode == "learn" else 0.0,
-        "seed": args.seed, "track": track.name, "engine": args.engine,
-        "rms_error": result.rms_error, "mean_abs_error": result.mean_abs_error,
-        "reflex_rms_error": reflex.rms_error, "reflex_mean_abs_error": ref_mae,
+        "seed": args.seed, "track": track.name, "engine": args.engine, "preset": args.preset,
+        "pid": [args.kp, args.ki, args.kd] if args.mode == "pid" else None,
+        "rms_error": result.rms_error, "tail_rms_error": result.tail_rms_error,
+        "mean_abs_error": result.mean_abs_error,
+        "line_distance_rms_cm": result.line_distance_rms_cm,
+        "line_distance_max_cm": result.line_distance_max_cm,
+        "success_distance_cm": result.success_distance,
+        "reflex_rms_error": reflex.rms_error, "reflex_tail_rms_error": reflex.tail_rms_error,
+        "reflex_mean_abs_error": ref_mae,
         "rms_ratio": result.rms_error / reflex.rms_error if reflex.rms_error > 0 else None,
+        "tail_rms_ratio": (result.tail_rms_error / reflex.tail_rms_error
+                           if reflex.tail_rms_error > 0 else None),
         "success_step": succ, "lost_line": bool(result.lost_line),
         "reflex_lost_line": bool(reflex.lost_line), "diverged": bool(result.diverged),
         "final_weight_distance": (result.weight_distance[-1].tolist()
@@ -162,13 +198,17 @@ def run_sim(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"track {track.name!r}, {args.engine}, seed {args.seed}: {args.mode}"
+        print(f"track {track.name!r}, {args.engine}, preset {args.preset}, seed {args.seed}: {args.mode}"
               + (f" at eta = {args.learning_rate:g}" if args.mode == "learn" else "")
+              + (f" ({args.kp:g}, {args.ki:g}, {args.kd:g})" if args.mode == "pid" else "")
               + f", {result.steps_run}/{args.steps} steps")
-        print(f"  RMS(E) = {result.rms_error:.4g}   mean|E| = {result.mean_abs_error:.4g}"
-              f"   (reflex only: RMS {reflex.rms_error:.4g}, mean|E| {ref_mae:.4g})")
-        if args.mode == "learn":
-            print(f"  RMS ratio to the reflex: {summary['rms_ratio']:.3f}   success step: "
+        print(f"  RMS(E) = {result.rms_error:.4g}   tail RMS = {result.tail_rms_error:.4g}"
+              f"   mean|E| = {result.mean_abs_error:.4g}   (reflex only: RMS {reflex.rms_error:.4g},"
+              f" tail {reflex.tail_rms_error:.4g}, mean|E| {ref_mae:.4g})")
+        print(f"  line distance: RMS {result.line_distance_rms_cm:.3g} cm, max "
+              f"{result.line_distance_max_cm:.3g} cm")
+        if args.mode != "reflex":
+            print(f"  tail RMS ratio to the reflex: {summary['tail_rms_ratio']:.3f}   success step: "
                   f"{succ if succ is not None else 'never'}")
         if result.lost_line:
             print("  the robot LOST THE LINE")
@@ -184,9 +224,10 @@ def run_reproduce(args: argparse.Namespace) -> int:
     """Run ``rtcldl reproduce``; returns the exit code."""
     import shutil
 
-    from rtcldl.sim.figures import study_figures
-    from rtcldl.sim.report import analyse, to_jsonable, write_results
+    from rtcldl.sim.claims import evaluate
+    from rtcldl.sim.report import summarise, to_jsonable, write_results
     from rtcldl.sim.reproduce import full_plan, quick_plan, run_study
+    from rtcldl.sim.study_figures import study_figures
 
     t0 = time.perf_counter()
     try:
@@ -211,26 +252,27 @@ def run_reproduce(args: argparse.Namespace) -> int:
                 bar.total = total
             bar.update(done - bar.n)
     try:
-        study = run_study(plan, jobs=args.jobs, progress=progress)
+        study = run_study(plan, jobs=args.jobs, preset=args.preset, progress=progress)
     finally:
         if bar is not None:
             bar.close()
-    analysis = analyse(study)
-    figures = study_figures(study, analysis, args.out)
+    claims = evaluate(study)
+    figures = study_figures(study, summarise(study), args.out)
     if args.docs_figure:
         src = os.path.join(args.out, "fig_overview.png")
         os.makedirs(os.path.dirname(os.path.abspath(args.docs_figure)), exist_ok=True)
         shutil.copyfile(src, args.docs_figure)
     wall = time.perf_counter() - t0
-    md, js = write_results(study, analysis, args.out, figures, wall)
+    md, js = write_results(study, claims, args.out, figures, wall)
     if args.json:
         print(json.dumps(to_jsonable({
-            "plan": plan.name, "out": args.out, "results_md": md, "results_json": js,
-            "figures": figures, "wall_time_s": wall, "n_trials": len(study["trials"]),
-            "claims": [{"claim": c["claim"], "verdict": c["verdict"], "measured": c["measured"]}
-                       for c in analysis["claims"]]})))
+            "plan": plan.name, "preset": args.preset, "out": args.out, "results_md": md,
+            "results_json": js, "figures": figures, "wall_time_s": wall,
+            "n_trials": len(study.records), "pid_gains": study.pid_gains,
+            "claims": [{"claim": c.name, "rule": c.equation, "verdict": c.verdict,
+                        "measured": c.detail, "passed": c.passed} for c in claims]})))
     else:
-        for c in analysis["claims"]:
-            print(f"[{c['verdict']}] {c['claim']}: {c['measured']}")
+        for c in claims:
+            print(f"[{c.verdict}] {c.name}: {c.detail}")
         print(f"wrote {md}, {js} and {len(figures)} figures in {wall:.1f} s")
     return 0
