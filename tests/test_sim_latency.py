@@ -120,3 +120,20 @@ def test_success_is_refused_off_the_line_and_for_lost_trials():
     assert np.abs(res.error).max() < 1e-3 and res.line_distance.min() > 4.9
     assert res.success_step(0.05) is None
     assert success_step(res.error, 0.05) is not None  # what |E| alone would have claimed
+
+
+def test_delayed_pairing_lag1_is_the_closed_loop_learner():
+    from rtcldl.sim import LearnerConfig, make_learner
+    from rtcldl.sim.pairing import DelayedPairing
+
+    cfg = SimConfig.preset("paper")
+    a = run_trial(World(cfg, track="oval", seed=1), make_learner(8, 1e-2, 1), 400)
+    lc = LearnerConfig()
+    base = make_learner(8, 1e-2, 1, lc)
+    b = run_trial(World(cfg, track="oval", seed=1), DelayedPairing(base.filterbank, base.network, 1), 400)
+    np.testing.assert_allclose(b.error, a.error, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b.action, a.action, rtol=0, atol=1e-12)
+    c = run_trial(World(cfg, track="oval", seed=1), make_learner(8, 1e-2, 1, LearnerConfig(lag=3)), 400)
+    assert not np.allclose(c.action, a.action)
+    with pytest.raises(ValueError, match="lag"):
+        DelayedPairing(base.filterbank, base.network, 0)

@@ -1,99 +1,138 @@
-"""The study runner and the verdict rules (a tiny plan, one process)."""
+"""The study runner, the claim rules and the rendering (a tiny plan, one process)."""
 import copy
+import dataclasses
+import math
 
-import numpy as np
 import pytest
 
-from rtcldl.sim.report import analyse, predictor_weight_profile, write_results
-from rtcldl.sim.reproduce import Plan, run_study, trial_specs
+from rtcldl.sim.claims import CLAIMS, evaluate, pid_vs_learn
+from rtcldl.sim.records import ClaimResult, Study, TrialRecord, quantiles, select
+from rtcldl.sim.report import render, summarise, write_results
+from rtcldl.sim.reproduce import Plan, best_pid, grid_jobs, plan_jobs, run_study
+
+TINY = Plan(steps=600, repeats=2, seed_repeats=2, n_seeds=2, etas=(1e-4, 1e-2, 1e-1),
+            pid_grid=((1.0, 1.5), (0.0, 5.0), (0.0, 0.04)), grid_steps=400, transfer_repeats=1,
+            n_random=2, transfer_steps=300, init_variants=(("positive", "uniform", (0.1, 0.1, 0.1)),),
+            tracks=("wavy", "oval"), name="tiny")
 
 
 @pytest.fixture(scope="module")
 def study():
-    plan = Plan(steps=600, repeats=2, seed_repeats=2, n_seeds=2, etas=(1e-4, 1e-2, 1e-1),
-                transfer_pairs=(("wavy", "oval"),), transfer_repeats=1, name="tiny",
-                init_variants=(("positive", "uniform", (0.1, 0.1, 0.1)),))
-    return run_study(plan, jobs=1)
+    return run_study(TINY, jobs=1, preset="paper")
 
 
-def _claim(analysis, start):
-    return next(c for c in analysis["claims"] if c["claim"].startswith(start))
+def _claim(claims, key):
+    return next(c for c in claims if c.key == key)
 
 
-def test_specs_cover_every_experiment():
-    specs = trial_specs(Plan(repeats=2, seed_repeats=2, n_seeds=3, transfer_repeats=1,
-                             transfer_pairs=(("wavy", "oval"),)))
-    exps = {s["exp"] for s in specs}
-    assert exps == {"reflex", "sweep", "tracks", "seeds", "transfer", "inits"}
-    assert len({s["id"] for s in specs}) == len(specs)
-    # every learning trial has a reflex reference on its track with its noise seed
-    refs = {(s["track"], s["world_seed"]) for s in specs if s["mode"] == "reflex"}
-    assert all((s["track"], s["world_seed"]) in refs for s in specs if s["mode"] != "reflex")
+def test_jobs_pair_every_trial_with_its_reflex_world():
+    gains = {t: (1.0, 0.0, 0.0) for t in TINY.tracks}
+    for job in plan_jobs(TINY, gains):
+        refs = {s.world_key for s in job if s.mode == "reflex"}
+        assert job[0].mode == "reflex"
+        assert all(s.world_key in refs for s in job)
+    specs = [s for job in plan_jobs(TINY, gains) for s in job]
+    # repeats vary the track (seeded variants) and the start, not only the noise
+    worlds = {s.world_key for s in specs if s.exp == "tracks"}
+    assert len(worlds) == 4 and {w[0] for w in worlds} == {"wavy", "wavy~1", "oval", "oval~1"}
+    assert len({w[1] for w in worlds}) == 3  # repeat 0 starts at 0, the others at random
+    assert {s.track for s in specs if s.mode == "frozen"} == {"oval", "random~0", "random~1"}
+    assert sum(map(len, grid_jobs(TINY))) == 8 * 2
 
 
-def test_study_results_and_success_pairing(study):
-    trials = study["trials"]
-    assert len(trials) == len(trial_specs(Plan(**{k: v for k, v in study["plan"].items()})))
-    for t in trials:
-        assert t["steps_run"] == 600 and t["reflex_mean_abs"] > 0
-    assert all(t["success_step"] is None for t in trials if t["mode"] == "reflex")
-    fast = [t for t in trials if t["exp"] == "sweep" and t["eta"] == 1e-1]
-    assert all(t["success_step"] is not None for t in fast)
-    assert [t for t in trials if t["exp"] == "transfer"][0]["train_rms"] > 0
+def test_study_records(study):
+    assert isinstance(study, Study) and all(isinstance(r, TrialRecord) for r in study.records)
+    assert set(study.pid_gains) == {"wavy", "oval"}
+    for r in study.records:
+        assert r.steps_run <= r.steps and math.isfinite(r.tail_rms)
+        if r.exp != "grid":
+            assert r.reflex_mean_abs > 0
+    assert all(r.success_step is None for r in study.records if r.mode == "reflex")
+    frozen = select(study.records, mode="frozen")
+    assert frozen and all(r.train_tail_rms > 0 for r in frozen)
+
+
+def test_best_pid_never_picks_a_lost_or_wandering_point(study):
+    grid = select(study.records, exp="grid")
+    bad = copy.deepcopy(grid)
+    best = study.pid_gains["wavy"]
+    winner = next(r for r in bad if r.shape == "wavy" and r.pid == best)
+    winner.lost_line = True
+    assert best_pid(bad, study.config)["wavy"] != best
+    winner.lost_line = False
+    winner.line_distance_max_cm = 50.0
+    assert best_pid(bad, study.config)["wavy"] != best
+    # the winner has the lowest tail RMS of the points that follow the line
+    ok = [r for r in grid if r.shape == "wavy" and not r.failed and r.line_distance_max_cm <= 3.0]
+    assert winner.tail_rms == min(r.tail_rms for r in ok)
+
+
+def test_claims_have_the_check_result_shape(study):
+    claims = evaluate(study)
+    assert len(claims) == len(CLAIMS) >= 15
+    for c in claims:
+        assert isinstance(c, ClaimResult)
+        d = c.as_dict()
+        assert {"name", "equation", "measured", "tolerance", "passed", "note"} <= set(d)
+        assert c.verdict in ("reproduced", "not reproduced", "reported", "partly: in the network's gain")
+    text = render(study, claims, summarise(study), [], 1.0)
+    assert "Learning beats the best non-predictive controller" in text
+    assert "| wavy |" in text and "PID grid search" in text
+
+
+def _lose(study, **kw):
+    """A copy of the study in which the trials matching kw lost the line."""
+    bad = copy.deepcopy(study)
+    for r in select(bad.records, **kw):
+        r.lost_line = True
+        r.success_step = None
+    return bad
+
+
+def test_lost_trials_count_in_every_aggregate(study):
+    bad = _lose(study, exp="tracks", mode="learn", shape="oval", world_seed=1)
+    s = summarise(bad)["tracks"]["oval"]
+    assert s["lost"]["learn"] == 1 and s["n"] == 2
+    assert s["tail_ratio_reflex"]["n"] == 2 and math.isinf(s["tail_ratio_reflex"]["max"])
+    assert math.isinf(s["tail_ratio_pid"]["max"])
+    assert any(math.isinf(v) for v in pid_vs_learn(bad, "oval"))
+    assert _claim(evaluate(bad), "no-lost").passed is False
+    assert _claim(evaluate(bad), "tail-reflex").detail != _claim(evaluate(study), "tail-reflex").detail
+    # a lost frozen trial fails the transfer verdict, whatever its RMS
+    bad = _lose(study, exp="transfer", mode="frozen", track="random~0")
+    assert _claim(evaluate(bad), "frozen-random").passed is False
+    assert "1 lost" in _claim(evaluate(bad), "frozen-random").detail
+    bad = _lose(study, exp="transfer", mode="frozen", track="oval")
+    assert _claim(evaluate(bad), "frozen-builtin").passed is False
+    # a reflex trial that loses the line fails the reflex row
+    bad = _lose(study, exp="tracks", mode="reflex", shape="wavy", world_seed=0)
+    assert _claim(evaluate(bad), "success-all").passed is False
+
+
+def test_quantiles_keep_inf_and_pick_real_values():
+    q = quantiles([1.0, 2.0, math.inf, float("nan")])
+    assert q["n"] == 3 and q["median"] == 2.0 and math.isinf(q["max"])
+    assert math.isinf(quantiles([math.inf, math.inf])["median"])
 
 
 def test_verdicts_follow_the_data(study):
-    a = analyse(study)
-    assert _claim(a, "No trial loses")["verdict"] == "reproduced"
-    assert _claim(a, "RMS falls")["verdict"] == "reproduced"
-    # the same rules on doctored data give the opposite verdicts
     bad = copy.deepcopy(study)
-    bad["trials"][0]["lost_line"] = True
-    for t in bad["trials"]:
-        if t["exp"] == "sweep":
-            t["rms"] = 0.05 * (1 + np.log10(t["eta"]) + 5)  # grows with eta
-    b = analyse(bad)
-    assert _claim(b, "No trial loses")["verdict"] == "not reproduced"
-    assert _claim(b, "RMS falls")["verdict"] == "not reproduced"
-    assert _claim(b, "Learning at eta = 1e-2")["verdict"] == "not reproduced"
-
-
-def test_init_ablation_runs_the_other_network(study):
-    a = analyse(study)
-    inits = a["summary"]["inits"]
-    assert len(inits) == 2 and "positive" in inits
-    pos = [t for t in study["trials"] if t["exp"] == "inits"]
-    base = [t for t in study["trials"] if t["exp"] == "sweep" and t["eta"] == 1e-2]
-    # same seeds, different initial weights: different trials (the override reached the learner)
-    assert {t["world_seed"] for t in pos} == {t["world_seed"] for t in base}
-    assert all(p["rms"] != b["rms"] for p, b in zip(pos, base))
-    # a non-default network's lost line does not count against the default gains
-    bad = copy.deepcopy(study)
-    for t in bad["trials"]:
-        if t["exp"] == "inits":
-            t["lost_line"] = True
-    assert _claim(analyse(bad), "No trial loses")["verdict"] == "reproduced"
+    for r in select(bad.records, exp="sweep") + select(bad.records, exp="tracks", mode="learn", shape="wavy"):
+        r.rms = 0.05 * (1 + math.log10(r.eta) + 5)  # grows with eta
+    c = _claim(evaluate(bad), "rms-falls")
+    assert c.passed is False
+    good = copy.deepcopy(study)
+    for r in select(good.records, exp="sweep") + select(good.records, exp="tracks", mode="learn", shape="wavy"):
+        r.rms = 0.01 * (2 - math.log10(r.eta)) + 1e-4 * r.world_seed
+        r.lost_line = False
+    assert _claim(evaluate(good), "rms-falls").passed is True
 
 
 def test_write_results(study, tmp_path):
-    a = analyse(study)
-    md, js = write_results(study, a, str(tmp_path), [], 1.0)
-    text = open(md).read()
-    assert text.count("| **") == len(a["claims"])
-    import re
-
-    rows = [l for l in text.splitlines() if re.match(r"\| \d+ \|", l)]
-    assert len(rows) == len(a["claims"])
-    for row in rows:  # five cells: no stray "|" from ||W|| or |E| splits a row
-        assert len(re.findall(r"(?<!\\)\|", row)) == 6, row
+    md, js = write_results(study, evaluate(study), str(tmp_path), [], 1.0)
     import json
 
     d = json.load(open(js))
-    assert d["plan"]["name"] == "tiny" and len(d["trials"]) == len(study["trials"])
-
-
-def test_predictor_weight_profile_is_channel_major():
-    w = np.zeros((3, 8 * 5))
-    w[:, 5 * 2:5 * 3] = 1.0  # predictor 2's five filters
-    prof = predictor_weight_profile(w, 8, 5)
-    assert prof[2] == 1.0 and prof.sum() == 1.0
+    assert d["preset"] == "paper" and len(d["claims"]) == len(CLAIMS)
+    assert all("tail_ratio" in t for t in d["trials"])
+    assert dataclasses.asdict(study.plan)["name"] == d["plan"]["name"]

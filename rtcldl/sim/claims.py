@@ -255,15 +255,15 @@ def weights_reference(study: Study) -> ClaimResult:
 
 
 def no_lost(study: Study) -> ClaimResult:
-    base = [r for r in study.records if r.exp not in ("inits", "grid")]
+    base = [r for r in study.records if r.exp not in ("inits", "grid", "lag")]
     lost = [r for r in base if r.failed]
     by = {}
     for r in lost:
         by[f"{r.mode} eta={r.eta:g}"] = by.get(f"{r.mode} eta={r.eta:g}", 0) + 1
     return ClaimResult(
         name="No trial loses the line or diverges", measured=float(len(lost)), tolerance=0.0,
-        passed=not lost, equation="no lost or diverged trial among all trials but the init "
-                                  "ablation and the PID grid", key="no-lost",
+        passed=not lost, equation="no lost or diverged trial among all trials but the learner "
+                                  "arms (inits, lag) and the PID grid", key="no-lost",
         paper="(issue requirement)",
         detail=f"{len(lost)} of {len(base)} trials lost the line or diverged" + (f" ({by})" if by else ""))
 

@@ -388,7 +388,9 @@ class LearnerConfig:
         its first update is ``eta * E * h``, after which the error reaches the
         hidden layers too.
     lag : int
-        Learner timing (see :class:`rtcldl.ClosedLoopLearner`).
+        Learner timing: 0 or 1 (see :class:`rtcldl.ClosedLoopLearner`), or ``k >= 2`` to
+        pair ``E_t`` with the forward pass of tick ``t - k``
+        (:class:`rtcldl.sim.pairing.DelayedPairing`, for a plant with actuation delay).
     """
 
     n_filters: int = 5

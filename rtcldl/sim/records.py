@@ -54,6 +54,7 @@ class TrialSpec:
     train_track: Optional[str] = None
     train_steps: int = 0
     init: Optional[tuple[str, str, tuple[float, ...]]] = None
+    lag: Optional[int] = None
     keep: tuple[str, ...] = ()
 
     @property

@@ -95,10 +95,15 @@ def summarise(study: Study) -> dict[str, Any]:
     lc = study.learner_config
     arms = [(f"default: {lc.init} scales {lc.init_scale}", main_trials(study, main, "learn"))]
     arms += [(v[0], select(study.records, exp="inits", init=v)) for v in study.plan.init_variants]
+    arms += [(f"default init, E_t paired with the pass of t - {k} (rtcldl.sim.pairing)",
+              select(study.records, exp="lag", lag=k)) for k in study.plan.lag_arms]
     for label, ts in arms:
         wd = [r.wd_final for r in ts if r.wd_final is not None and not r.failed]
+        pid = {r.world_key: r for r in main_trials(study, main, "pid")}
         out["inits"][label] = {
             "tail_ratio": quantiles(r.tail_ratio for r in ts),
+            "tail_ratio_pid": quantiles(math.inf if r.failed else r.tail_rms / pid[r.world_key].tail_rms
+                                        for r in ts if r.world_key in pid),
             "n_success": sum(r.success_step is not None for r in ts), "n": len(ts), "lost": _lost(ts),
             "wd_final": np.median(np.array(wd), axis=0).tolist() if wd else []}
     return out
@@ -187,11 +192,12 @@ def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list
                          f"{fmt(quantiles(v['pid_tail'])['median'])} | {fmt(quantiles(v['frozen_tail'])['median'])} | "
                          f"{fmt(quantiles(v['ratio'])['median'])} | {v['lost']}/{len(v['ratio'])} | "
                          f"{v['pid_lost']}/{len(v['ratio'])} |")
-    lines += ["", f"## Initialisation arms (eta = {MAIN_ETA:g}, track `{p.track}`)", "",
-              "| initialisation | tail ratio to the reflex [q25, q75] | succeeded | lost | final weight "
-              "distance per layer (median) |", "|---|---|---|---|---|"]
+    lines += ["", f"## Learner arms: initialisation and error pairing (eta = {MAIN_ETA:g}, track `{p.track}`)", "",
+              "| learner | tail ratio to the reflex [q25, q75] | to the best PID [q25, q75] | succeeded | "
+              "lost | final weight distance per layer (median) |", "|---|---|---|---|---|---|"]
     for k, v in summary["inits"].items():
-        lines.append(f"| {_cell(k)} | {_q(v['tail_ratio'])} | {v['n_success']}/{v['n']} | {v['lost']} | "
+        lines.append(f"| {_cell(k)} | {_q(v['tail_ratio'])} | {_q(v['tail_ratio_pid'])} | "
+                     f"{v['n_success']}/{v['n']} | {v['lost']} | "
                      + ", ".join(fmt(x) for x in v["wd_final"]) + " |")
     lines += ["", "## Figures", ""] + [f"- `{os.path.basename(f)}`" for f in figures] + [""]
     return "\n".join(lines)

@@ -12,6 +12,8 @@ Experiments (every trial a fresh robot, filter bank and network):
 ``sweep``     learning at every eta of the sweep on the main track's worlds,
 ``seeds``     network seeds 0..n_seeds-1 on the main track's first ``seed_repeats`` worlds,
 ``inits``     other initialisations (the reference library's among them) on the main track,
+``lag``       learning that pairs E_t with the forward pass of t - k (``lag_arms``), on the
+              main track's worlds: for a plant with actuation delay (:mod:`rtcldl.sim.pairing`),
 ``transfer``  learn on the main track (the built-in one), freeze, then run on the other
               built-in tracks and on ``n_random`` seeded random tracks never trained on,
               beside the reflex and the main track's best PID there.
@@ -48,7 +50,7 @@ INIT_VARIANTS: tuple[tuple[str, str, tuple[float, ...]], ...] = (
     ("U[-1, 1] hidden, random output U[-0.01, 0.01]", "uniform_symmetric", (1.0, 1.0, 0.01)),
 )
 #: The PID grid (``kp``, ``ki`` per s, ``kd`` in s; gains in units of alpha).
-PID_GRID = ((0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0), (0.0, 3.0, 5.0, 10.0, 20.0, 30.0, 50.0),
+PID_GRID = ((0.25, 0.35, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0), (0.0, 3.0, 5.0, 10.0, 20.0, 30.0, 50.0),
             (0.0, 0.02, 0.04, 0.07, 0.1, 0.15))
 
 
@@ -69,6 +71,7 @@ class Plan:
     transfer_repeats: int = 3
     n_random: int = 10
     transfer_steps: int = 4000
+    lag_arms: tuple[int, ...] = (3,)
     record_every: int = 25
     name: str = "full"
 
@@ -83,7 +86,7 @@ def quick_plan() -> Plan:
     return Plan(steps=3000, repeats=3, seed_repeats=2, init_variants=INIT_VARIANTS[:1],
                 pid_grid=((0.75, 1.0, 1.5), (0.0, 10.0, 20.0), (0.0, 0.04, 0.07)),
                 grid_steps=3000, transfer_repeats=1, n_random=10, transfer_steps=1500,
-                name="quick")
+                lag_arms=(), name="quick")
 
 
 def follow_distance(config: SimConfig) -> float:
@@ -140,6 +143,8 @@ def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]]) -> l
                             for n in range(plan.n_seeds)]
                 job += [TrialSpec(exp="inits", mode="learn", eta=MAIN_ETA, net_seed=r, init=v, steps=s,
                                   keep=("wd",), **w) for v in plan.init_variants]
+                job += [TrialSpec(exp="lag", mode="learn", eta=MAIN_ETA, net_seed=r, lag=k, steps=s, **w)
+                        for k in plan.lag_arms]
             jobs.append(job)
     tests = [(t, None) for t in plan.tracks if t != plan.track] + [("random", k) for k in range(plan.n_random)]
     for r in range(plan.transfer_repeats):
@@ -191,6 +196,8 @@ def _learner(spec: TrialSpec, config: SimConfig, lconfig: LearnerConfig):
 
     if spec.init is not None:
         lconfig = dataclasses.replace(lconfig, init=spec.init[1], init_scale=tuple(spec.init[2]))
+    if spec.lag is not None:
+        lconfig = dataclasses.replace(lconfig, lag=spec.lag)
     return make_learner(config.n_predictors, spec.eta, spec.net_seed, lconfig)
 
 

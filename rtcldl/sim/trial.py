@@ -62,6 +62,12 @@ def make_learner(n_predictors: int, learning_rate: float, seed: int,
     if any(zero):
         net.set_weights([np.zeros_like(w) if z else w for w, z in zip(net.weights, zero)],
                         as_initial=True)
+    if lc.lag >= 2:  # pairs E_t with an older forward pass (see rtcldl.sim.pairing)
+        if error_filter is not None:
+            raise ValueError("an error_filter needs lag 0 or 1")
+        from rtcldl.sim.pairing import DelayedPairing
+
+        return DelayedPairing(bank, net, lc.lag)
     return rtcldl.ClosedLoopLearner(bank, net, output_weights=None, error_filter=error_filter,
                                     lag=lc.lag)
 
