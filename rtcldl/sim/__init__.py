@@ -6,12 +6,17 @@ rasterised track with a reflex ``V_R = V0 + alpha E``, ``V_L = V0 - alpha E``
 fed by 16 look-ahead sensors learns, from ``E`` alone, a predictive action
 ``A_P`` that steers ahead of the bends (``+/- beta A_P``).
 
-Modules: :mod:`~rtcldl.sim.config` (every parameter, units and sign
-conventions), :mod:`~rtcldl.sim.track`, :mod:`~rtcldl.sim.body` (pymunk
-drives), :mod:`~rtcldl.sim._kernels` (numba sensors), :mod:`~rtcldl.sim.world`,
-:mod:`~rtcldl.sim.trial`, :mod:`~rtcldl.sim.metrics`,
-:mod:`~rtcldl.sim.reproduce` (the study), :mod:`~rtcldl.sim.report`
-(verdicts, results.md) and :mod:`~rtcldl.sim.figures` (matplotlib, lazily).
+Modules: :mod:`~rtcldl.sim.config` (every parameter, units, sign conventions,
+the actuator and the presets), :mod:`~rtcldl.sim.track` and
+:mod:`~rtcldl.sim.shapes` (built-in, variant and random tracks),
+:mod:`~rtcldl.sim.body` (pymunk drives), :mod:`~rtcldl.sim._kernels` (numba
+sensors), :mod:`~rtcldl.sim.world`, :mod:`~rtcldl.sim.controllers` (the PID
+baseline), :mod:`~rtcldl.sim.pairing` (learning against an older forward pass),
+:mod:`~rtcldl.sim.trial`, :mod:`~rtcldl.sim.metrics`; the study:
+:mod:`~rtcldl.sim.records` (typed records), :mod:`~rtcldl.sim.reproduce`
+(planning and running), :mod:`~rtcldl.sim.claims` (verdicts),
+:mod:`~rtcldl.sim.report` (tables, results.md) and
+:mod:`~rtcldl.sim.figures` / :mod:`~rtcldl.sim.study_figures` (matplotlib, lazily).
 
 Example
 -------

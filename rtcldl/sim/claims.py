@@ -237,7 +237,8 @@ def _weight_rate(study: Study, label: str, records: list[TrialRecord], key: str)
     spread = float(wdm.max() / max(wdm.min(), 1e-300)) if wdm is not None else math.nan
     return ClaimResult(
         name=f"All layers change their weights at a similar rate ({label})",
-        equation="largest / smallest final median weight distance per layer < 10",
+        equation="largest / smallest final median weight distance per layer < 10 (trials that "
+                 "stayed on the line)",
         measured=spread, tolerance=10.0, passed=bool(spread < 10), key=key,
         paper="similar normalised weight distance in every layer (Fig. sim D)",
         detail="final ||W-W0||/||W0|| per layer (median): "

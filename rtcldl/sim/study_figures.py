@@ -51,6 +51,7 @@ def _fig_sim(study: Study, path: str) -> str:
         ax[1, 0].set_title("C: learnt change of the first layer |W0 - W0_init|\n(summed over "
                            "neurons, mean over worlds, white = largest)", fontsize=9)
     wd = [r for r in main_trials(study, study.plan.track, "learn") if "wd" in r.arrays]
+    wd = [r for r in wd if not r.failed] or wd  # the trials that ran to the end, if any did
     if wd:
         n = min(len(r.arrays["wd"]) for r in wd)
         for layer in range(wd[0].arrays["wd"].shape[1]):
@@ -60,7 +61,9 @@ def _fig_sim(study: Study, path: str) -> str:
         ax[1, 1].legend(fontsize=8)
         ax[1, 1].set_xlabel("time (s)")
         ax[1, 1].set_ylabel("||W - W0|| / ||W0|| (median)")
-        ax[1, 1].set_title("D: weight distance per layer (until a trial ends)", fontsize=9)
+        ax[1, 1].set_title("D: weight distance per layer" + (" (trials that stayed on the line)"
+                           if not wd[0].failed else " (every trial lost the line: until the first ends)"),
+                           fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
