@@ -76,7 +76,7 @@ def whole_ratio(study: Study) -> ClaimResult:
         measured=q["median"], tolerance=0.3, passed=bool(q["median"] <= 0.3), key="whole-ratio",
         paper="ratio about 0.2 (0.125-0.4)",
         detail=f"median {fmt(q['median'])} ({fmt(q['min'])}-{fmt(q['max'])}); learning RMS median "
-               f"{fmt(quantiles(r.rms for r in ls)['median'])}",
+               f"{fmt(quantiles(math.inf if r.failed else r.rms for r in ls)['median'])}",
         note="Whole-trial RMS depends on the trial length (it averages in the learning phase); "
              "the tail RMS rows do not.")
 

@@ -211,6 +211,8 @@ def study_figures(study: Study, summary: dict[str, Any], out_dir: str) -> list[s
     paths = [_fig_sim(study, os.path.join(out_dir, "fig_sim.png")),
              _fig_box(study, summary, os.path.join(out_dir, "fig_box.png"))]
     rf, pd, ln = (_kept(study, m, "pose") for m in ("reflex", "pid", "learn"))
+    lns = main_trials(study, study.plan.track, "learn")
+    lost = sum(r.failed for r in lns)
     if rf is not None and ln is not None:
         tr = make_track(ln.spec)
         raster = tr.rasterise(study.config)
@@ -219,7 +221,9 @@ def study_figures(study: Study, summary: dict[str, Any], out_dir: str) -> list[s
             trajs.append((f"best PID {pd.pid} (RMS {pd.rms:.3g})", pd.arrays["pose"], "tab:green"))
         trajs.append((f"learning, eta = {MAIN_ETA:g} (RMS {ln.rms:.3g})", ln.arrays["pose"], "tab:blue"))
         paths.append(trajectory_figure(raster, trajs, os.path.join(out_dir, "fig_tracking.png"),
-                                       title=f"track '{tr.name}', preset '{study.preset}', seed 0", track=tr))
+                                       title=f"track '{tr.name}', preset '{study.preset}', repeat 0 "
+                                             f"(learning lost the line in {lost} of {len(lns)} worlds)",
+                                       track=tr))
 
         def d(r, label):
             return {"pose": r.arrays["pose"], "error": r.arrays["error"], "rms": r.rms, "label": label}
@@ -228,7 +232,9 @@ def study_figures(study: Study, summary: dict[str, Any], out_dir: str) -> list[s
             raster, tr, d(rf, "reflex only"), d(ln, "learning"), study.config.dt,
             os.path.join(out_dir, "fig_overview.png"), pid=d(pd, f"best PID {pd.pid}") if pd else None,
             title=f"rtcldl: line follower on '{tr.name}' (preset '{study.preset}'): reflex only, "
-                  f"best PID, closed-loop deep learning (eta = {MAIN_ETA:g}, {study.plan.steps} steps)"))
+                  f"best PID, closed-loop deep learning (eta = {MAIN_ETA:g}, {study.plan.steps} steps)\n"
+                  f"shown: repeat 0 (network seed 0); learning lost the line in {lost} of "
+                  f"{len(lns)} worlds on this track"))
     paths.append(_fig_tracks(study, summary, os.path.join(out_dir, "fig_tracks.png")))
     p = anticipation_figure(study, os.path.join(out_dir, "fig_anticipation.png"))
     if p:
