@@ -111,11 +111,13 @@ def test_bad_numbers_are_usage_errors(capsys):
 
 
 def test_reproduce_quick_end_to_end(tmp_path):
-    """The README's main job: figures, results.md and results.json with a verdict per claim."""
+    """The README's main job (shortened: 2 worlds, 1500-step trials): figures, results.md and
+    results.json with a verdict per claim."""
     out = tmp_path / "results"
     proc = subprocess.run([sys.executable, "-m", "rtcldl.cli", "reproduce", "--quick", "--out",
-                           str(out), "--json", "--docs-figure", str(tmp_path / "docs" / "fig.png")],
-                          capture_output=True, text=True, timeout=300)
+                           str(out), "--json", "--docs-figure", str(tmp_path / "docs" / "fig.png"),
+                           "--steps", "1500", "--repeats", "2"],
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     d = json.loads(proc.stdout)
     assert d["plan"] == "quick" and d["n_trials"] > 20

@@ -85,7 +85,7 @@ def quick_plan() -> Plan:
     """A first look in well under a minute: 3 repeats of shorter trials, a small PID grid."""
     return Plan(steps=3000, repeats=3, seed_repeats=2, init_variants=INIT_VARIANTS[:1],
                 pid_grid=((0.75, 1.0, 1.5), (0.0, 10.0, 20.0), (0.0, 0.04, 0.07)),
-                grid_steps=3000, transfer_repeats=1, n_random=10, transfer_steps=1500,
+                grid_steps=2000, transfer_repeats=1, n_random=10, transfer_steps=1500,
                 lag_arms=(), name="quick")
 
 
@@ -148,15 +148,13 @@ def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]]) -> l
             jobs.append(job)
     tests = [(t, None) for t in plan.tracks if t != plan.track] + [("random", k) for k in range(plan.n_random)]
     for r in range(plan.transfer_repeats):
-        job = []
-        for shape, k in tests:
+        for shape, k in tests:  # one job per test world (each trains its own copy: same seed, same net)
             w = {"shape": shape, "variant": k, "start": 0.0, "world_seed": r}
-            job += [TrialSpec(exp="transfer", mode="reflex", steps=plan.transfer_steps, **w),
-                    TrialSpec(exp="transfer", mode="pid", pid=pid_gains[plan.track],
-                              steps=plan.transfer_steps, **w),
-                    TrialSpec(exp="transfer", mode="frozen", eta=MAIN_ETA, net_seed=r,
-                              train_track=plan.track, train_steps=s, steps=plan.transfer_steps, **w)]
-        jobs.append(job)
+            jobs.append([TrialSpec(exp="transfer", mode="reflex", steps=plan.transfer_steps, **w),
+                         TrialSpec(exp="transfer", mode="pid", pid=pid_gains[plan.track],
+                                   steps=plan.transfer_steps, **w),
+                         TrialSpec(exp="transfer", mode="frozen", eta=MAIN_ETA, net_seed=r,
+                                   train_track=plan.track, train_steps=s, steps=plan.transfer_steps, **w)])
     return jobs
 
 
