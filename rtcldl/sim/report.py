@@ -147,6 +147,15 @@ def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list
     for i, c in enumerate(claims, 1):
         lines.append(f"| {i} | {_cell(c.name)} | {_cell(c.equation)} | {_cell(c.paper)} | "
                      f"{_cell(c.detail)} | **{_cell(c.verdict)}** |")
+    targets = [c for c in claims if c.key in ("tail-reflex", "tail-pid", "frozen-random", "success-all")]
+    if targets:
+        lines += ["", f"## The targets (preset `{study.preset}`)", ""]
+        for c in targets:
+            lines.append(f"- **{'met' if c.passed else 'MISSED'}**: {c.name}. Measured: {c.detail}.")
+        lines += ["", "Trials that lost the line, per learning rate on the main track: "
+                  + ", ".join(f"eta {float(e):g}: {v['lost']}/{v['n']}" for e, v in summary["sweep"].items())
+                  + ". What else was tried is in the learner-arms table below (initialisations, and "
+                  "pairing E_t with an older forward pass for a plant with actuation delay)."]
     notes = [(i, c.note) for i, c in enumerate(claims, 1) if c.note]
     if notes:
         lines += ["", "Notes:", ""] + [f"{i}. {t}" for i, t in notes]
