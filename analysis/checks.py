@@ -10,7 +10,7 @@ from typing import Any, Optional
 
 import numpy as np
 
-from analysis.linear_loop import (
+from .linear_loop import (
     LoopSpec,
     deadbeat_action,
     desired_action,
@@ -35,15 +35,27 @@ LOOPS: tuple[LoopSpec, ...] = (
 
 @dataclass
 class CheckResult:
-    """One line of the verification table (the JSON schema of ``rtcldl analyse``)."""
+    """One line of the verification table (the JSON schema of ``rtcldl analyse``).
+
+    ``kind`` says what a row is about:
+
+    * ``"check"`` - a check of rtcldl (its z-space models, its learners, its
+      identification) against an independent simulation: PASS or FAIL. Any
+      FAIL, NOT RUN or ERROR makes ``rtcldl analyse`` exit non-zero.
+    * ``"claim"`` - a test of a printed claim of the paper or of a learning
+      rule's premise (``T_R = 1``, the error filter): HOLDS or DIFFERS, with the
+      corrected form in ``corrected``. DIFFERS is a finding, not a fault.
+    """
 
     name: str
     equation: str
     measured: Optional[float]
     tolerance: Optional[float]
-    passed: Optional[bool]  # None: reported only, or not run
+    passed: Optional[bool]  # None: not run (check) / no verdict possible
     note: str = ""
     key: str = field(default="", repr=False)  # stable id, e.g. "1", "2-linear"
+    kind: str = "check"
+    corrected: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -51,7 +63,29 @@ class CheckResult:
         for k in ("measured", "tolerance"):
             if d[k] is not None:
                 d[k] = float(d[k])
+        d["status"] = status(self)
         return d
+
+
+def status(r: "CheckResult") -> str:
+    """PASS/FAIL (checks), HOLDS/DIFFERS (claims), NOT RUN, or ERROR (the group crashed)."""
+    if r.note.startswith("ERROR"):
+        return "ERROR"
+    if r.passed is None:
+        return "NOT RUN"
+    if r.kind == "claim":
+        return "HOLDS" if r.passed else "DIFFERS"
+    return "PASS" if r.passed else "FAIL"
+
+
+def claim(res: "CheckResult", corrected: str = "") -> "CheckResult":
+    """Mark ``res`` as a test of a printed claim (HOLDS/DIFFERS)."""
+    res.kind, res.corrected = "claim", corrected
+    return res
+
+
+#: Seeds of every sign or descent verdict (fraction that holds and the worst case are reported).
+SEEDS = (0, 1, 2, 3, 4)
 
 
 def _within(measured: float, tol: float) -> bool:
@@ -126,7 +160,7 @@ def check_T_R_linear(loops=LOOPS, n: int = 400, t0: int = 50, eps: float = 1.0, 
 
 # ------------------------------------------------------------------ check 3
 def check_eq10(loops=LOOPS, n: int = N_TICKS, seed: int = 0):
-    """Eq. 10 as printed (E = Q_R E_o), corrected (E = -T_R E_o), and eq. 11."""
+    """Eq. 9 as printed (E = Q_R E_o), corrected (E = -T_R E_o), and eq. 10 (numbers as the paper compiles)."""
     d = disturbance(n, seed + 2)
     rows, fig = [], {}
     for i, spec in enumerate(loops):
@@ -148,28 +182,28 @@ def check_eq10(loops=LOOPS, n: int = N_TICKS, seed: int = 0):
     pn_best = min(hn, key=lambda r: r[1])
     c_worst = max(rows, key=lambda r: r[2])
     out = [
-        CheckResult(
-            name="3 eq. 10 as printed, H_R = 0", equation="E = Q_R E_o,  E_o = A_P^d - A_P",
+        claim(CheckResult(
+            name="3 eq. 9 as printed, H_R = 0", equation="E = Q_R E_o,  E_o = A_P^d - A_P",
             measured=p0, tolerance=tol, passed=_within(p0, tol), key="3-printed-H0",
-            note=f"max |E - Q_R E_o| / max |E| over the {len(h0)} loops with H_R = 0"),
-        CheckResult(
-            name="3 eq. 10 as printed, H_R != 0", equation="E = Q_R E_o",
+            note=f"max |E - Q_R E_o| / max |E| over the {len(h0)} loops with H_R = 0"), "holds as printed"),
+        claim(CheckResult(
+            name="3 eq. 9 as printed, H_R != 0", equation="E = Q_R E_o",
             measured=pn_best[1], tolerance=tol, passed=_within(pn_worst[1], tol), key="3-printed",
             note=(f"does not hold with a reflex: relative deviation {pn_best[1]:.3g} (best, "
                   f"{pn_best[0].label}) to {pn_worst[1]:.3g} (worst, {pn_worst[0].label}) over "
-                  f"{len(hn)} loops; measured = best case")),
+                  f"{len(hn)} loops; measured = best case")), "E = -T_R E_o = Q_R E_o / (1 + H_R Q_R)"),
         CheckResult(
-            name="3 eq. 10 with the feedback term kept", equation="E = -T_R E_o = Q_R E_o / (1 + H_R Q_R)",
+            name="3 eq. 9 with the feedback term kept (rtcldl.zspace)", equation="E = -T_R E_o = Q_R E_o / (1 + H_R Q_R)",
             measured=c_worst[2], tolerance=tol, passed=_within(c_worst[2], tol), key="3-corrected",
             note=f"max relative deviation over all {len(rows)} loops; worst: {c_worst[0].label}"),
     ]
-    out.append(_check_iff(loops, n, seed))
+    out.append(claim(_check_iff(loops, n, seed), "holds as printed (with either form of eq. 9)"))
     fig["rows"] = [(r[0].label, r[1], r[2]) for r in rows]
     return out, fig
 
 
 def _check_iff(loops, n: int, seed: int) -> CheckResult:
-    """Eq. 11: E = 0 <=> E_o = 0, both directions by simulation.
+    """Eq. 10: E = 0 <=> E_o = 0, both directions by simulation.
 
     => : the deadbeat A_P (solved from the recursion so that E = 0) equals A_P^d.
     <= : feeding A_P = A_P^d gives E = 0.
@@ -189,7 +223,7 @@ def _check_iff(loops, n: int, seed: int) -> CheckResult:
         if m >= worst:
             worst, where = m, spec.label
     return CheckResult(
-        name="3 eq. 11, E = 0 <=> E_o = 0", equation="E = 0  <=>  A_P = A_P^d",
+        name="3 eq. 10, E = 0 <=> E_o = 0", equation="E = 0  <=>  A_P = A_P^d",
         measured=worst, tolerance=1e-9, passed=_within(worst, 1e-9) and content > 0.1, key="3-iff",
         note=("max of |E| and |A_P - A_P^d| for A_P solved from the recursion to force E = 0, and of |E| "
               f"for A_P = A_P^d (unit-RMS D); worst: {where}; reflex-only runs (E_o != 0) reach "

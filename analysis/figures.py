@@ -158,7 +158,7 @@ def _lf_model(d, figs, out_dir):
 
 def _bode_pz(out_dir, figs) -> list[tuple[str, str]]:
     """Bode and pole-zero plots of T_R: linear test loops and (if the sim loads) the line follower."""
-    from analysis.linear_loop import LoopSpec
+    from .linear_loop import LoopSpec
     from rtcldl.zspace import design_error_filter
     from rtcldl.zspace.plots import bode_plot, pole_zero_plot
 

@@ -1,4 +1,6 @@
-"""Check 4 (the gradient, paper eqs. 4 and 15) and check 8 (eq. 14 as a correlation).
+"""Check 4 (the gradient, paper eqs. 4 and 16) and check 8 (eq. 15 as a correlation).
+
+Equation numbers are those of the paper as it compiles (see :mod:`.paper`).
 
 The cost of a run is ``J(w) = sum_t E_t^2`` with the network frozen at
 weights ``w``. Its exact gradient in z-space is
@@ -15,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 
 import rtcldl
-from analysis.checks import CheckResult, _within
-from analysis.linear_loop import LoopSpec, disturbance, forced, make_bank, make_learner, run_loop
+from .checks import CheckResult, _within, claim
+from .linear_loop import LoopSpec, disturbance, forced, make_bank, make_learner, run_loop
 
 GRAD_LOOPS = (LoopSpec("delay", 1, 0.5), LoopSpec("delay", 2, 0.9),
               LoopSpec("integrator", 1, 0.5), LoopSpec("integrator", 2, 0.9))
@@ -86,6 +88,7 @@ def check_gradient(n: int = 400, seed: int = 0, loops=GRAD_LOOPS):
     """Check 4: finite-difference gradient against the z-space prediction."""
     d = disturbance(n, seed + 4)
     results, fig = [], {"rows": []}
+    abs_dev = []  # (net, loop, relative deviation of the 2|E| form, fraction of ticks with E < 0)
     for net_kind, h, key in (("linear", 1e-3, "4-linear"), ("tanh", 1e-4, "4-tanh")):
         worst, where, naive_best = 0.0, "", np.inf
         for spec in loops:
@@ -101,18 +104,33 @@ def check_gradient(n: int = 400, seed: int = 0, loops=GRAD_LOOPS):
             naive = 2.0 * (e @ g)
             naive_best = min(naive_best, float(min(np.linalg.norm(fd - naive), np.linalg.norm(fd + naive))
                                                / np.linalg.norm(fd)))
+            # Eqs. 3, 5, 14, 16 as printed: 2|E| where d(E^2)/dE = 2E.
+            printed = np.array([2.0 * np.dot(np.abs(e), forced(spec.zspace().T_R, g[:, i])) for i in range(g.shape[1])])
+            abs_dev.append((net_kind, spec.label, float(np.linalg.norm(fd - printed) / np.linalg.norm(fd)),
+                            float(np.mean(e < 0))))
             fig["rows"].append((net_kind, spec.label, rel))
             if rel >= worst:
                 worst, where = rel, spec.label
         n_w = _flat(w).size
         results.append(CheckResult(
-            name=f"4 gradient (eqs. 4, 15), {net_kind} net" + (" [4, 1]" if net_kind == "tanh" else " [1]"),
+            name=f"4 gradient (eqs. 4, 16 with 2E), {net_kind} net" + (" [4, 1]" if net_kind == "tanh" else " [1]"),
             equation="d(sum E^2)/dw = sum 2E (T_R * dA_P/dw)",
             measured=worst, tolerance=1e-4, passed=_within(worst, 1e-4), key=key,
             note=(f"|FD - z-space| / |z-space| over all {n_w} weights, central differences h={h:g}, "
                   f"{len(loops)} loops x {n} ticks; worst: {where}; with T_R replaced by +-1 the "
                   f"prediction is off by a relative {naive_best:.3g} or more"),
         ))
+    best = min(abs_dev, key=lambda r: r[2])
+    results.append(claim(CheckResult(
+        name="4 eqs. 3, 5, 14, 16 as printed (2|E|)",
+        equation="dC/dw = 2|E| dE/dw,  dC/dA_P = 2|E| T_R",
+        measured=best[2], tolerance=1e-4, passed=_within(max(r[2] for r in abs_dev), 1e-4), key="4-abs",
+        note=(f"|FD - 2|E|-form| / |FD| over the same {len(abs_dev)} (net, loop) cases as the gradient rows; "
+              f"best {best[2]:.3g} ({best[0]} net, {best[1]}), worst {max(r[2] for r in abs_dev):.3g}; E < 0 at "
+              f"{min(r[3] for r in abs_dev):.0%}-{max(r[3] for r in abs_dev):.0%} of ticks, where |E| flips the "
+              "sign of the term. The derivative of C = |E|^2 = E^2 (E real) is 2E; eq. 8 has the same slip in the "
+              "open-loop form (-2|A_P^d - A_P| for -2 E_o)")),
+        "dC/dw = 2E dE/dw,  dC/dA_P = 2E T_R  (the gradient rows above use this form)"))
     return results, fig
 
 
@@ -145,45 +163,95 @@ def update_direction(spec: LoopSpec, d: np.ndarray, error_filter=None, eta: floa
 
 
 def cosine_sweep(n: int = 1000, seed: int = 0, delays=(1, 2, 3, 4),
-                 fractions=(0.0, 0.1, 0.25, 0.5, 0.75, 0.85, 0.9, 0.95, 0.97), bank: str = "resonator"):
-    """Cosine between the learner's update and the true descent direction -dJ/dw.
+                 fractions=(0.0, 0.1, 0.25, 0.5, 0.75, 0.85, 0.9, 0.95, 0.97), bank: str = "resonator",
+                 seeds=None, rules=("T_R=1", "T_R filter")):
+    """Cosine between each rule's update and the true descent direction -dJ/dw.
 
     For both Q_R families, loop delays ``delays`` and P gains at ``fractions``
     of the stability limit; the network is the linear one over the paper's
     resonator bank (or a delay line, ``bank="delay"``), at ``w = 0`` (the
-    start of learning).
+    start of learning). ``seeds`` (default: ``[seed]``) draws one disturbance
+    per seed; every row carries its seed. ``rules`` may include ``"adjoint"``
+    (the gradient-following learner, ``loop_response`` = T_R's impulse response).
     """
     from rtcldl.zspace import design_error_filter
 
-    d = disturbance(n, seed + 5)
-    g = make_bank(BANKS[bank], bank).run(d.reshape(-1, 1))  # dA_P/dW of the linear net: the bank's outputs
+    seeds = [seed] if seeds is None else list(seeds)
     rows = []
-    for family in ("delay", "integrator"):
-        for dl in delays:
-            hmax = stability_limit(family, dl)
-            for r in fractions:
-                spec = LoopSpec(family, dl, r * hmax)
-                e = run_loop(spec, d).e  # w = 0: A_P = 0
-                descent = -zspace_gradient(spec, e, g)
-                row = {"family": family, "delay": dl, "fraction": r, "gain": spec.gain, "bank": bank}
-                # Eq. 15 with T_R = +1 substituted literally: descent would be dw ~ -E x Lambda.
-                lit = -(e @ g)
-                row["literal T_R=+1"] = float(np.dot(lit, descent) / (np.linalg.norm(lit) * np.linalg.norm(descent)))
-                loop = spec.zspace()
-                # H_R = 0 on the integrator: T_R = -Q_R keeps the pole at 1, no stable filter exists.
-                filt = design_error_filter(loop).sos if loop.stability().stable else None
-                for name, ef in (("T_R=1", None), ("T_R filter", filt)):
-                    if name == "T_R filter" and filt is None:
-                        row[name] = float("nan")
-                        continue
-                    upd = update_direction(spec, d, ef, bank=bank)
-                    row[name] = float(np.dot(upd, descent) / (np.linalg.norm(upd) * np.linalg.norm(descent)))
-                rows.append(row)
+    for sd in seeds:
+        d = disturbance(n, sd + 5)
+        g = make_bank(BANKS[bank], bank).run(d.reshape(-1, 1))  # dA_P/dW of the linear net: the bank's outputs
+        for family in ("delay", "integrator"):
+            for dl in delays:
+                hmax = stability_limit(family, dl)
+                for r in fractions:
+                    spec = LoopSpec(family, dl, r * hmax)
+                    e = run_loop(spec, d).e  # w = 0: A_P = 0
+                    descent = -zspace_gradient(spec, e, g)
+                    row = {"family": family, "delay": dl, "fraction": r, "gain": spec.gain, "bank": bank,
+                           "seed": sd}
+                    # Eq. 16 with T_R = +1 substituted literally: descent would be dw ~ -E x Lambda.
+                    lit = -(e @ g)
+                    row["literal T_R=+1"] = _cos(lit, descent)
+                    loop = spec.zspace()
+                    for name in rules:
+                        if name == "T_R=1":
+                            upd = update_direction(spec, d, None, bank=bank)
+                        elif name == "T_R filter":
+                            # H_R = 0 on the integrator: T_R = -Q_R keeps the pole at 1, no stable filter.
+                            if not loop.stability().stable:
+                                row[name] = float("nan")
+                                continue
+                            upd = update_direction(spec, d, design_error_filter(loop).sos, bank=bank)
+                        elif name == "adjoint":
+                            upd = adjoint_direction(spec, d, bank=bank)
+                        else:
+                            raise ValueError(f"unknown rule {name!r}")
+                        row[name] = _cos(upd, descent)
+                    rows.append(row)
     return rows
 
 
+def _cos(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b)))
+
+
+def adjoint_response(spec: LoopSpec, n: int) -> np.ndarray:
+    """``h[k] = dE_t/dA_P(t-k)`` of the test loop, from rtcldl.zspace."""
+    from rtcldl.zspace import loop_response
+
+    return loop_response(spec.zspace(), n)
+
+
+def adjoint_direction(spec: LoopSpec, d: np.ndarray, eta: float = 1e-10, bank: str = "resonator",
+                      k: int | None = None) -> np.ndarray:
+    """The accumulated update of ``ClosedLoopLearner(loop_response=h)`` over the window, per unit eta.
+
+    The learner sees E for the ``n`` ticks of the window and 0 after them, and
+    runs ``K - 1`` ticks more, so that every pass of the window has been back-
+    propagated with its full ``sum_k h_k E_{s+k}`` restricted to the window: its
+    update is then the gradient of the window's J (up to truncating h at K).
+    """
+    n = d.size
+    k = n if k is None else k
+    h = adjoint_response(spec, k)
+    learner = make_learner(n_filters=BANKS[bank], bank=bank, learning_rate=eta, init="zeros", lag=1,
+                           loop_response=h)
+    run = run_loop(spec, d, controller=learner.step)
+    flush_learner(learner, k)
+    del run
+    return _flat(learner.network.weights) / eta
+
+
+def flush_learner(learner, ticks: int) -> None:
+    """Feed zero predictors and zero error for ``ticks`` ticks (ends a window)."""
+    p = np.zeros(learner.filterbank.n_channels)
+    for _ in range(ticks):
+        learner.step(p, 0.0)
+
+
 def check_descent(rows) -> list[CheckResult]:
-    """Is each update rule a descent direction across the sweep (per filter bank)?"""
+    """Is each update rule a descent direction across the sweep (per filter bank, over seeds)?"""
     out = []
     banks = sorted({r["bank"] for r in rows}, key=lambda b: list(BANKS).index(b))
     for bank in banks:
@@ -191,30 +259,50 @@ def check_descent(rows) -> list[CheckResult]:
     return out
 
 
+_RULE_TEXT = {
+    "T_R=1": ("4-cos-paper", "dw ~ E x Lambda", "claim",
+              "not a descent direction everywhere; the gradient is loop_response (delayed adjoint)"),
+    "T_R filter": ("4-cos-filter", "dw ~ (F*E) x Lambda, F ~ -T_R", "claim",
+                   "F*E weights the cross-spectrum with F, the gradient with conj(T_R): use loop_response"),
+    "adjoint": ("4-cos-adjoint", "dw ~ -(sum_k h_k E_{s+k}) x Lambda_s", "check", ""),
+}
+
+
 def _descent(bank: str, rows) -> list[CheckResult]:
     out = []
     what = "resonator bank (T 3..10, Q 0.51)" if bank == "resonator" else f"delay line ({BANKS[bank]} taps)"
     bank_name = "resonator" if bank == "resonator" else "delay-line"
-    for name, key in (("T_R=1", f"4-cos-paper-{bank}"), ("T_R filter", f"4-cos-filter-{bank}")):
-        rows_ok = [r for r in rows if np.isfinite(r[name])]
+    seeds = sorted({r["seed"] for r in rows})
+    for name, (kbase, rule, kind, corrected) in _RULE_TEXT.items():
+        if not any(name in r for r in rows):
+            continue
+        rows_ok = [r for r in rows if np.isfinite(r.get(name, np.nan))]
         cos = np.array([r[name] for r in rows_ok])
-        bad = [r for r in rows_ok if r[name] <= 0.0]
-        where = ", ".join(f"{r['family']} d={r['delay']} H={r['gain']:.2f}" for r in bad[:6])
-        more = "" if len(bad) <= 6 else f" and {len(bad) - 6} more"
-        out.append(CheckResult(
-            name=f"4 {name} update is a descent direction, {bank_name} bank",
-            equation="cos(dw_rule, -dJ/dw) > 0" + ("  (rule: dw ~ E x Lambda)" if name == "T_R=1"
-                                                    else "  (rule: dw ~ (F*E) x Lambda, F ~ -T_R)"),
-            measured=float(cos.min()), tolerance=0.0, passed=bool(cos.min() > 0.0), key=key,
-            note=(f"measured = min cosine over {len(rows_ok)} loops (delay & integrator, Q_R delay "
-                  f"{min(r['delay'] for r in rows)}-{max(r['delay'] for r in rows)}, H_R 0-97% of the "
-                  f"stability limit), linear net over the {what}, w = 0, lag=1; "
-                  f"median {np.median(cos):.3f}, cos > 0 at {int(np.sum(cos > 0))}/{cos.size}; "
-                  + (f"not a descent direction at: {where}{more}" if bad else "descent everywhere")
-                  + (f"; for comparison, T_R = +1 substituted literally into eq. 15 (dw ~ -E x Lambda) has "
+        tol = 0.99 if name == "adjoint" else 0.0
+        good = cos >= tol if name == "adjoint" else cos > 0.0
+        bad = [r for r, ok in zip(rows_ok, good) if not ok]
+        worst = rows_ok[int(np.argmin(cos))]
+        places = sorted({f"{r['family']} d={r['delay']} H={r['gain']:.2f}" for r in bad})
+        where = ", ".join(places[:6]) + ("" if len(places) <= 6 else f" and {len(places) - 6} more")
+        loops = len({(r["family"], r["delay"], r["fraction"]) for r in rows_ok})
+        verdict = f"cos >= {tol:g}" if name == "adjoint" else "cos > 0"
+        res = CheckResult(
+            name=(f"4 gradient-following learner: cos with -dJ/dw >= 0.99, {bank_name} bank" if name == "adjoint"
+                  else f"4 {name} update is a descent direction, {bank_name} bank"),
+            equation=f"cos(dw_rule, -dJ/dw) {'>= 0.99' if name == 'adjoint' else '> 0'}  (rule: {rule})",
+            measured=float(cos.min()), tolerance=tol, passed=bool(np.all(good)), key=f"{kbase}-{bank}", kind=kind,
+            corrected=corrected,
+            note=(f"measured = worst cosine over {loops} loops x {len(seeds)} seeds {seeds} (delay & integrator, "
+                  f"Q_R delay {min(r['delay'] for r in rows)}-{max(r['delay'] for r in rows)}, H_R 0-97% of the "
+                  f"stability limit), linear net over the {what}, w = 0, lag=1; {verdict} holds in "
+                  f"{int(np.sum(good))}/{cos.size} ({np.mean(good):.0%}); median {np.median(cos):.3f}; worst at "
+                  f"{worst['family']} d={worst['delay']} H={worst['gain']:.2f} seed {worst['seed']}"
+                  + (f"; fails at: {where}" if bad else "")
+                  + (f"; for comparison, T_R = +1 substituted literally into eq. 16 (dw ~ -E x Lambda) has "
                      f"median cosine {np.median([r['literal T_R=+1'] for r in rows]):.3f}"
                      if name == "T_R=1" else "")),
-        ))
+        )
+        out.append(res)
     return out
 
 
@@ -256,10 +344,10 @@ def check_eq14(n: int = 800, seed: int = 0, spec: LoopSpec = LoopSpec("integrato
                 notes.append(f"{label}: {rel:.2g} (literal Lambda(-z): {np.linalg.norm(dw - lit) / np.linalg.norm(dw):.2g})")
             else:
                 notes.append(f"lag=1 {label} vs z^-1 coefficient: {rel:.2g}")
-    return [CheckResult(
-        name="8 update = eq. 14 correlation at lag 0",
+    return [claim(CheckResult(
+        name="8 update = eq. 15 correlation at lag 0",
         equation="sum_t dw_t = eta [Phi(z) Lambda(z^-1)]_{z^0} = eta sum_t Phi_t Lambda_t",
         measured=worst, tolerance=1e-9, passed=_within(worst, 1e-9), key="8",
         note=("Lambda(-z) read as Lambda(z^-1) (time reversal; -s in Laplace terms); linear net over the "
               f"resonator bank, lag=0, eta={eta:g}, {spec.label}; " + "; ".join(notes)),
-    )], {}
+    ), "Lambda(-z) read as Lambda(z^-1): the lag-0 correlation sum_t Phi_t Lambda_t")], {}

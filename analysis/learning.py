@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 import rtcldl
-from analysis.checks import CheckResult, _within
-from analysis.linear_loop import LoopSpec, desired_action, disturbance, make_learner, run_loop
+from .checks import CheckResult, _within, claim
+from .linear_loop import LoopSpec, desired_action, disturbance, make_learner, run_loop
 
 #: Loops whose Q_R delay (1 tick) matches the learner's lag=1 timing: the premise of the rule.
 GOAL_LOOPS = (LoopSpec("delay", 1, 0.5), LoopSpec("integrator", 1, 0.5))
@@ -43,32 +43,50 @@ def convergence_step(e: np.ndarray, reference_rms: float, frac: float = TOL, w: 
 
 
 def learn_run(spec: LoopSpec, d: np.ndarray, rule: str, eta: float = ETA, seed: int = 0, bank: str = "delay"):
-    """Run the loop with learning on; ``rule`` is ``"T_R=1"`` or ``"T_R filter"``."""
+    """Run the loop with learning on; ``rule`` is ``"T_R=1"``, ``"T_R filter"`` or ``"adjoint"``."""
     from rtcldl.zspace import design_error_filter
 
-    ef = None if rule == "T_R=1" else design_error_filter(spec.zspace()).sos
+    kw = {}
+    if rule == "T_R filter":
+        kw["error_filter"] = design_error_filter(spec.zspace()).sos
+    elif rule == "adjoint":
+        from rtcldl.zspace import loop_response
+
+        kw["loop_response"] = loop_response(spec.zspace())
+    elif rule != "T_R=1":
+        raise ValueError(f"rule must be 'T_R=1', 'T_R filter' or 'adjoint', got {rule!r}")
     learner = make_learner(n_filters=N_TAPS if bank == "delay" else 5, bank=bank, learning_rate=eta, init="zeros",
-                           seed=seed, error_filter=ef, lag=1)
+                           seed=seed, lag=1, **kw)
     return run_loop(spec, d, controller=learner.step), learner
 
 
 def check_learning_goal(n: int = 6000, seed: int = 0, loops=GOAL_LOOPS, eta: float = ETA,
                         mismatch=MISMATCH_LOOPS):
-    """Check 5 for both rules; returns the results and the curves for the figure."""
+    """Check 5 for the three rules; returns the results and the curves for the figure.
+
+    T_R = 1 and the error filter are claims (their premise is a Q_R delay that
+    matches lag = 1); the gradient-following learner is a check on every loop,
+    the delay-2 ones included.
+    """
     d = disturbance(n, seed + 8, pole=POLE)
     curves, out = {}, []
-    for rule, key in (("T_R=1", "5-paper"), ("T_R filter", "5-filter")):
+    for rule, key, corr in (("T_R=1", "5-paper", "use loop_response where the delay exceeds the lag"),
+                            ("T_R filter", "5-filter", "use loop_response")):
         res = _goal(d, rule, loops, eta, seed, curves)
         res.key = key
-        out.append(res)
+        out.append(claim(res, corr))
     for rule, key in (("T_R=1", "5-paper-d2"), ("T_R filter", "5-filter-d2")):
         if not mismatch:
             continue
         res = _goal(d, rule, mismatch, eta, seed, curves)
-        res.key, res.passed = key, None
-        res.name += ", Q_R delay 2 > lag (reported)"
+        res.key = key
+        res.name += ", Q_R delay 2 > lag"
         res.note += "; " + _mismatch_probe(d, rule, mismatch[0], eta, seed)
-        out.append(res)
+        out.append(claim(res, "ClosedLoopLearner(loop_response=h) converges here (row 5 gradient-following)"))
+    res = _goal(d, "adjoint", tuple(loops) + tuple(mismatch), eta, seed, curves)
+    res.key = "5-adjoint"
+    res.name = "5 learning goal, gradient-following learner (loop_response), Q_R delay 1 and 2"
+    out.append(res)
     steps = curves.pop("steps", {})
     return out, {"curves": curves, "steps": steps}
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from analysis.checks import CheckResult, _within
-from analysis.linear_loop import forced
+from .checks import CheckResult, _within
+from .linear_loop import forced
 
 START_X = 50.0
 

@@ -102,6 +102,12 @@ class ClosedLoopLearner:
         (per error channel, with its own state); None means ``e = E``.
     lag : {1, 0}
         Timing of learning relative to the forward pass (see the module docstring).
+    loop_response : (K,) array_like or None
+        ``h[k] = dE_t/dA_P(t-k)``: with it the learner follows the true gradient
+        of ``1/2 sum E_t^2`` through the reflex loop (the delayed adjoint, see
+        ``rtcldl._adjoint``; ``rtcldl.zspace.loop_response`` gives ``h`` from a
+        loop model).  The update of a forward pass is applied ``K-1`` ticks after
+        it.  Not combined with ``error_filter``; the error must be a scalar.
 
     Notes
     -----
@@ -111,7 +117,7 @@ class ClosedLoopLearner:
     """
 
     def __init__(self, filterbank: FilterBank, network: Network, output_weights: Any = None,
-                 error_filter: Any = None, lag: int = 1):
+                 error_filter: Any = None, lag: int = 1, loop_response: Any = None):
         if not isinstance(filterbank, FilterBank):
             raise TypeError(f"filterbank must be a FilterBank, got {type(filterbank).__name__}")
         if not isinstance(network, Network):
@@ -126,6 +132,11 @@ class ClosedLoopLearner:
         lag = as_int(lag, "lag")
         if lag not in (0, 1):
             raise ValueError(f"lag must be 0 or 1, got {lag}")
+        if loop_response is not None:
+            if error_filter is not None:
+                raise ValueError("give error_filter or loop_response, not both")
+            from ._adjoint import check_loop_response
+            loop_response = check_loop_response(loop_response, lag)
         _owned(filterbank, "filterbank")
         _owned(network, "network")
 
@@ -168,6 +179,13 @@ class ClosedLoopLearner:
         network._bind(state[off_net:off_c])
         filterbank._owner = weakref.ref(self)
         network._owner = weakref.ref(self)
+        self._adjoint = None
+        if loop_response is not None:  # gradient-following mode: step/run go to its kernel
+            from ._adjoint import AdjointState
+            self._adjoint = adj = AdjointState(state, lay, network, c, loop_response, lag,
+                                               off_flags + L.FLAG_LEARNING, off_flags + L.FLAG_TICKS)
+            self.step = adj.step
+            self.run = lambda predictors, errors: adj.run(predictors, errors, filterbank.n_channels)
 
     # -- the tick ----------------------------------------------------------------
     def step(self, predictors: Any, error: Any) -> float:
@@ -303,14 +321,19 @@ class ClosedLoopLearner:
         self._flags[L.FLAG_TICKS] = 0.0
         self._flags[L.FLAG_STATUS] = 0.0
         self._flags[L.FLAG_ESCRATCH] = 0.0
+        if self._adjoint is not None:
+            self._adjoint.reset()
 
     # -- persistence --------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> None:
         """Write the whole learner (configuration and state) to a versioned ``.npz``, atomically."""
         config = {"filterbank": self._bank._to_config(), "network": self._net._config,
                   "output_weights": self._c.tolist(), "lag": self._lag,
-                  "error_filter": None if self._sos is None else self._sos.tolist()}
+                  "error_filter": None if self._sos is None else self._sos.tolist(),
+                  "loop_response": None if self._adjoint is None else self._adjoint.h.tolist()}
         arrays = {"learner_state": self._state.copy()}
+        if self._adjoint is not None:
+            arrays["adjoint_state"] = self._adjoint.state.copy()
         arrays.update(self._net._to_arrays("net_"))
         save_npz(path, "ClosedLoopLearner", config, arrays)
 
@@ -323,12 +346,15 @@ class ClosedLoopLearner:
             net = Network._from_config(config["network"], path)
             ef = config["error_filter"]
             learner = cls(bank, net, config["output_weights"],
-                          None if ef is None else np.array(ef), config["lag"])
+                          None if ef is None else np.array(ef), config["lag"],
+                          loop_response=config.get("loop_response"))
         except (KeyError, TypeError) as exc:
             raise ValueError(f"{path}: invalid learner configuration: {exc}") from None
         state = require(arrays, "learner_state", learner._state.shape, path)
         net._load_arrays(arrays, "net_", path)  # W_init (state is overwritten next)
         learner._state[:] = state
+        if learner._adjoint is not None:
+            learner._adjoint.state[:] = require(arrays, "adjoint_state", learner._adjoint.state.shape, path)
         return learner
 
     def __repr__(self) -> str:

@@ -51,6 +51,7 @@ from rtcldl.zspace.systems import tf_coefficients
 from rtcldl.zspace.errorfilter import ErrorFilter, design_error_filter
 from rtcldl.zspace.linefollower import LineFollowerModel, line_follower_loop
 from rtcldl.zspace.plots import bode_plot, pole_zero_plot
+from rtcldl.zspace.response import loop_response
 
 __all__ = [
     "ReflexLoop",
@@ -68,4 +69,5 @@ __all__ = [
     "line_follower_loop",
     "bode_plot",
     "pole_zero_plot",
+    "loop_response",
 ]
