@@ -215,7 +215,7 @@ def deadbeat_action(spec: LoopSpec, d: np.ndarray) -> np.ndarray:
 
 def make_learner(n_filters: int = 5, layer_sizes=(1,), activation: str = "linear", learning_rate: float = 0.0,
                  seed: int = 0, init: str = "uniform_symmetric", bank: str = "resonator",
-                 error_filter=None, lag: int = 1, init_scale=None, loop_response=None):
+                 error_filter=None, lag: int = 1, init_scale=None, loop_response=None, adjoint="incremental"):
     """A ``ClosedLoopLearner`` for the one-predictor test loop (public API only).
 
     ``bank="resonator"`` is the paper's bank (periods 3..10 ticks, Q = 0.51);
@@ -225,7 +225,7 @@ def make_learner(n_filters: int = 5, layer_sizes=(1,), activation: str = "linear
     net = rtcldl.Network(n_inputs=fb.n_outputs, layer_sizes=list(layer_sizes), activation=activation,
                          learning_rate=learning_rate, seed=seed, init=init, bias=False, init_scale=init_scale)
     if loop_response is not None:  # only passed when used: the keyword is the gradient learner's
-        return rtcldl.ClosedLoopLearner(fb, net, lag=lag, loop_response=loop_response)
+        return rtcldl.ClosedLoopLearner(fb, net, lag=lag, loop_response=loop_response, adjoint=adjoint)
     return rtcldl.ClosedLoopLearner(fb, net, error_filter=error_filter, lag=lag)
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .checks import CheckResult, _within
+from .checks import CheckResult, _within, claim
 from .linear_loop import forced
 
 START_X = 50.0
@@ -142,56 +142,106 @@ def check_linefollower_model(n_open: int = 40, n_closed: int = 300, seed: int = 
 
 
 # ------------------------------------------------------------------ check 7
-def _learner(sim, cfg, lc, learning_rate: float, seed: int, error_filter):
-    """The simulation's own learner (``rtcldl.sim.make_learner``) with ``error_filter``."""
-    return sim["make_learner"](cfg.n_predictors, learning_rate, seed, lc, error_filter=error_filter)
+def _learner(sim, cfg, lc, learning_rate: float, seed: int, error_filter, loop_response=None):
+    """The simulation's own learner (``rtcldl.sim.make_learner``) with ``error_filter``, or with its
+    bank and network handed to a gradient-following learner (``loop_response``)."""
+    import rtcldl
+
+    base = sim["make_learner"](cfg.n_predictors, learning_rate, seed, lc, error_filter=error_filter)
+    if loop_response is None:
+        return base
+    bank, net = base.filterbank, base.network
+    del base  # a bank and a network belong to one learner at a time
+    return rtcldl.ClosedLoopLearner(bank, net, lag=lc.lag, loop_response=loop_response)
 
 
-def check_linefollower_learning(tracks=("wavy", "oval", "twisty"), seeds=(0, 1, 2), steps: int = 5000,
+RULES_7 = ("T_R=1", "T_R filter", "gradient", "gradient (identified)", "gradient (unnormalised)")
+
+
+def check_linefollower_learning(tracks=("wavy", "oval", "twisty"), seeds=(0, 1, 2, 3, 4), steps: int = 5000,
                                 learning_rate: float = 1e-2):
-    """Check 7: T_R filter vs T_R = 1 on the line follower, same seeds, tracks and learning rate."""
+    """Check 7: T_R = 1, the T_R filter and the gradient-following learner (from the derived and
+    from the identified model) on the line follower: same seeds, tracks and learning rate."""
     sim, why = _sim()
     specs = [("7-paper", "7 line follower learning, T_R = 1", "dw ~ E x Lambda", None),
-             ("7-filter", "7 line follower learning, T_R filter", "dw ~ (F*E) x Lambda,  F = -T_R / |T_R(1)|", None)]
+             ("7-filter", "7 line follower learning, T_R filter", "dw ~ (F*E) x Lambda,  F = -T_R / |T_R(1)|", None),
+             ("7-gradient", "7 line follower, gradient-following learner (derived model) <= T_R = 1",
+              "mean RMS(E) <= mean RMS(E) of T_R = 1", None),
+             ("7-gradient-identified", "7 line follower, gradient-following learner (identified model) <= T_R = 1",
+              "mean RMS(E) <= mean RMS(E) of T_R = 1", None)]
     if sim is None:
         return _not_run(specs, why), {}
-    from rtcldl.zspace import design_error_filter, line_follower_loop
+    from rtcldl.zspace import design_error_filter, line_follower_loop, loop_response
+
+    from .identification import identified_loop
 
     cfg, lc = sim["SimConfig"](), sim["LearnerConfig"]()
-    filt = design_error_filter(line_follower_loop(cfg).loop)
-    res = {"T_R=1": [], "T_R filter": []}
+    model = line_follower_loop(cfg)
+    filt = design_error_filter(model.loop)
+    ident, _ = identified_loop(sim, cfg, seed=0)
+    kw = {"T_R=1": {}, "T_R filter": {"error_filter": filt.sos},
+          # normalise="dc": the step size of T_R = 1 at DC (its e = E is -T_R at unit DC gain)
+          "gradient": {"loop_response": loop_response(model, normalise="dc")},
+          "gradient (identified)": {"loop_response": loop_response(ident, gain=cfg.beta, normalise="dc")},
+          "gradient (unnormalised)": {"loop_response": loop_response(model)}}
+    res = {rule: [] for rule in RULES_7}
     for track in tracks:
         reflex = sim["run_trial"](sim["World"](cfg, track=track, seed=0), None, steps)
         ref_abs = float(np.mean(np.abs(reflex.error)))
         for seed in seeds:
-            for rule, ef in (("T_R=1", None), ("T_R filter", filt.sos)):
-                world = sim["World"](cfg, track=track, seed=seed)
-                r = sim["run_trial"](world, _learner(sim, cfg, lc, learning_rate, seed, ef), steps)
+            for rule in RULES_7:
+                learner = _learner(sim, cfg, lc, learning_rate, seed, kw[rule].get("error_filter"),
+                                   kw[rule].get("loop_response"))
+                r = sim["run_trial"](sim["World"](cfg, track=track, seed=seed), learner, steps)
                 res[rule].append({"track": track, "seed": seed, "rms": r.rms_error, "reflex_rms": reflex.rms_error,
                                   "success": r.success_step(ref_abs), "lost": r.lost_line, "diverged": r.diverged,
                                   "steps": r.steps_run})
-    out = []
     summary = {}
-    for (key, name, eq, _), rule in zip(specs, ("T_R=1", "T_R filter")):
+    for rule in RULES_7:
         rows = res[rule]
-        rms = float(np.mean([r["rms"] for r in rows]))
         succ = [r["success"] for r in rows if r["success"] is not None]
-        fails = sum(r["lost"] or r["diverged"] for r in rows)
-        summary[rule] = (rms, len(succ), float(np.median(succ)) if succ else None)
-        out.append(CheckResult(
-            name=name, equation=eq, measured=rms, tolerance=None, passed=None, key=key,
-            note=(f"mean RMS(E) over {len(rows)} trials ({len(tracks)} tracks x seeds {list(seeds)}, {steps} steps, "
-                  f"eta={learning_rate:g}, the simulation's LearnerConfig); reflex-only mean RMS "
-                  f"{np.mean([r['reflex_rms'] for r in rows]):.4g}; success in {len(succ)}/{len(rows)} trials, "
-                  f"median success step {summary[rule][2]}; lost line or diverged: {fails}"),
-        ))
-    (r1, s1, m1), (r2, s2, m2) = summary["T_R=1"], summary["T_R filter"]
-    winner = "T_R = 1" if r1 < r2 else "the T_R filter"
-    # Paired by (track, seed): same world, same initial weights, only the error filter differs.
-    diff = np.array([b["rms"] - a["rms"] for a, b in zip(res["T_R=1"], res["T_R filter"])])
-    wins = int(np.sum(diff < 0))
-    out[1].note += (f". Comparison: lower mean RMS with {winner} ({r1:.4g} vs {r2:.4g}, paired difference "
-                    f"filter - T_R=1 = {diff.mean():+.2g} +- {diff.std(ddof=1) if diff.size > 1 else 0.0:.2g} "
-                    f"(mean +- sd), filter lower in {wins}/{diff.size} pairs); successes {s1} vs {s2}; "
-                    f"median success step {m1} vs {m2} (T_R = 1 vs filter)")
+        summary[rule] = dict(rms=float(np.mean([r["rms"] for r in rows])), n_succ=len(succ),
+                             med=float(np.median(succ)) if succ else None,
+                             fails=sum(r["lost"] or r["diverged"] for r in rows), n=len(rows))
+    ref_rms = float(np.mean([r["reflex_rms"] for r in res["T_R=1"]]))
+    base = summary["T_R=1"]
+
+    def note(rule):
+        sm = summary[rule]
+        diff = np.array([b["rms"] - a["rms"] for a, b in zip(res["T_R=1"], res[rule])])
+        s = (f"mean RMS(E) over {sm['n']} trials ({len(tracks)} tracks x seeds {list(seeds)}, {steps} steps, "
+             f"eta={learning_rate:g}, the simulation's LearnerConfig); reflex-only mean RMS {ref_rms:.4g}; success "
+             f"in {sm['n_succ']}/{sm['n']} trials, median success step {sm['med']}; lost line or diverged: "
+             f"{sm['fails']}")
+        if rule != "T_R=1":
+            s += (f"; paired with T_R = 1 (same track, seed, initial weights): RMS difference {diff.mean():+.2g} +- "
+                  f"{diff.std(ddof=1) if diff.size > 1 else 0.0:.2g} (mean +- sd), lower in "
+                  f"{int(np.sum(diff < 0))}/{diff.size}; T_R = 1 mean RMS {base['rms']:.4g}")
+        return s
+
+    def learns(rule):  # the paper's claim: learning beats the reflex, without losing the line
+        sm = summary[rule]
+        return sm["fails"] == 0 and all(r["rms"] < r["reflex_rms"] for r in res[rule])
+
+    out = [
+        claim(CheckResult(name=specs[0][1], equation="RMS(E) < reflex-only RMS(E), every trial",
+                          measured=summary["T_R=1"]["rms"], tolerance=ref_rms, passed=learns("T_R=1"),
+                          key="7-paper", note=note("T_R=1")), "ClosedLoopLearner(loop_response=h)"),
+        claim(CheckResult(name=specs[1][1], equation="RMS(E) < reflex-only RMS(E), every trial",
+                          measured=summary["T_R filter"]["rms"], tolerance=ref_rms, passed=learns("T_R filter"),
+                          key="7-filter", note=note("T_R filter")), "ClosedLoopLearner(loop_response=h)"),
+    ]
+    for key, name, eq, _ in specs[2:]:
+        rule = "gradient" if key == "7-gradient" else "gradient (identified)"
+        sm = summary[rule]
+        ok = sm["rms"] <= base["rms"] and sm["fails"] == 0
+        out.append(CheckResult(name=name, equation=eq, measured=sm["rms"], tolerance=base["rms"], passed=ok, key=key,
+                               note=note(rule) + (f"; h = beta T_R impulse, K = {len(kw[rule]['loop_response'])}"
+                                                  + (" (ARX 2/2 from a CSV trace, seed 0)" if "identified" in rule
+                                                     else " (derived model)") + ", normalised to unit DC gain"
+                                                  + ("" if "identified" in rule else
+                                                     "; with the exact scale of the gradient (|beta T_R(1)| = "
+                                                     f"{abs(float(np.sum(kw['gradient (unnormalised)']['loop_response']))):.3g}"
+                                                     f", i.e. a smaller step): mean RMS "
+                                                     f"{summary['gradient (unnormalised)']['rms']:.4g}"))))
     return out, {"trials": res}

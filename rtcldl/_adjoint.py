@@ -12,7 +12,14 @@ learner holds the last ``K`` forward passes and back-propagates ``-e~_s c``
 ``t``, against the current weights (the delayed adjoint). The update of a pass
 is therefore applied ``K-1`` ticks after it ran (``K-2`` ticks later than
 ``T_R = 1`` with ``lag=1``); for a tiny learning rate the accumulated update
-is the gradient of J.
+is the gradient of J. One back-propagation per tick.
+
+``adjoint="incremental"`` spends each error at once: at tick ``t`` it
+back-propagates ``-h_j E_t c`` through each stored pass of tick ``t-j``
+(``j`` with ``h_j != 0``), so it adds no delay beyond the loop's own, at up to
+``K`` back-propagations per tick (for a one-layer linear network this is the
+filtered-x rule). The two modes sum to the same gradient; the delayed one
+needs a smaller learning rate where ``K`` is long (delayed updates).
 """
 from __future__ import annotations
 
@@ -33,6 +40,16 @@ def _fields(K: int, P: int, n_out: int) -> list[tuple[str, tuple[int, ...]]]:
     """The adjoint state, declared once: (name, shape); offsets follow in this order."""
     return [("h", (K,)), ("errors", (K,)), ("ring", (K, P)), ("e", (n_out,)), ("c", (n_out,)),
             ("count", (1,)), ("status", (1,))]
+
+
+#: ``adjoint=`` of ClosedLoopLearner: when the error E_t is spent.
+MODES = {"delayed": A.MODE_DELAYED, "incremental": A.MODE_INCREMENTAL}
+
+
+def check_mode(mode: Any) -> str:
+    if not isinstance(mode, str) or mode not in MODES:
+        raise ValueError(f"adjoint must be one of {tuple(MODES)}, got {mode!r}")
+    return mode
 
 
 def check_loop_response(h: Any, lag: int) -> np.ndarray:
@@ -78,7 +95,7 @@ class AdjointState:
     """
 
     def __init__(self, learner_state: np.ndarray, learner_layout: np.ndarray, network, output_weights: np.ndarray,
-                 h: np.ndarray, lag: int, learning_index: int, ticks_index: int):
+                 h: np.ndarray, lag: int, learning_index: int, ticks_index: int, mode: str = "delayed"):
         K, n_out = h.size, network.n_outputs
         segs = _segments(network)
         P = sum(n for _, n in segs)
@@ -92,7 +109,8 @@ class AdjointState:
                          (A.ADJ_NOUT, n_out), (A.ADJ_OFF_H, offs["h"]), (A.ADJ_OFF_ERR, offs["errors"]),
                          (A.ADJ_OFF_RING, offs["ring"]), (A.ADJ_OFF_E, offs["e"]), (A.ADJ_OFF_C, offs["c"]),
                          (A.ADJ_OFF_COUNT, offs["count"]), (A.ADJ_OFF_STATUS, offs["status"]),
-                         (A.ADJ_LEARNING, learning_index), (A.ADJ_TICKS, ticks_index)):
+                         (A.ADJ_LEARNING, learning_index), (A.ADJ_TICKS, ticks_index),
+                         (A.ADJ_MODE, MODES[mode])):
             lay[idx] = val
         for g, (off, n) in enumerate(segs):
             lay[A.ADJ_HDR + 2 * g], lay[A.ADJ_HDR + 2 * g + 1] = off, n
@@ -103,6 +121,7 @@ class AdjointState:
         self._lstate, self._llayout = learner_state, learner_layout
         self._m = None
         self._n_out = n_out
+        self.mode = mode
 
     @property
     def K(self) -> int:

@@ -106,8 +106,11 @@ class ClosedLoopLearner:
         ``h[k] = dE_t/dA_P(t-k)``: with it the learner follows the true gradient
         of ``1/2 sum E_t^2`` through the reflex loop (the delayed adjoint, see
         ``rtcldl._adjoint``; ``rtcldl.zspace.loop_response`` gives ``h`` from a
-        loop model).  The update of a forward pass is applied ``K-1`` ticks after
-        it.  Not combined with ``error_filter``; the error must be a scalar.
+        loop model).  Not combined with ``error_filter``; the error must be a scalar.
+    adjoint : {"incremental", "delayed"}
+        With ``loop_response``: up to ``K`` back-propagations per tick and no
+        added delay ("incremental", the default), or one per tick applied
+        ``K-1`` ticks late ("delayed"; needs a smaller learning rate).
 
     Notes
     -----
@@ -117,7 +120,8 @@ class ClosedLoopLearner:
     """
 
     def __init__(self, filterbank: FilterBank, network: Network, output_weights: Any = None,
-                 error_filter: Any = None, lag: int = 1, loop_response: Any = None):
+                 error_filter: Any = None, lag: int = 1, loop_response: Any = None,
+                 adjoint: str = "incremental"):
         if not isinstance(filterbank, FilterBank):
             raise TypeError(f"filterbank must be a FilterBank, got {type(filterbank).__name__}")
         if not isinstance(network, Network):
@@ -135,8 +139,8 @@ class ClosedLoopLearner:
         if loop_response is not None:
             if error_filter is not None:
                 raise ValueError("give error_filter or loop_response, not both")
-            from ._adjoint import check_loop_response
-            loop_response = check_loop_response(loop_response, lag)
+            from ._adjoint import check_loop_response, check_mode
+            loop_response, adjoint = check_loop_response(loop_response, lag), check_mode(adjoint)
         _owned(filterbank, "filterbank")
         _owned(network, "network")
 
@@ -183,7 +187,7 @@ class ClosedLoopLearner:
         if loop_response is not None:  # gradient-following mode: step/run go to its kernel
             from ._adjoint import AdjointState
             self._adjoint = adj = AdjointState(state, lay, network, c, loop_response, lag,
-                                               off_flags + L.FLAG_LEARNING, off_flags + L.FLAG_TICKS)
+                                               off_flags + L.FLAG_LEARNING, off_flags + L.FLAG_TICKS, adjoint)
             self.step = adj.step
             self.run = lambda predictors, errors: adj.run(predictors, errors, filterbank.n_channels)
 
@@ -330,7 +334,8 @@ class ClosedLoopLearner:
         config = {"filterbank": self._bank._to_config(), "network": self._net._config,
                   "output_weights": self._c.tolist(), "lag": self._lag,
                   "error_filter": None if self._sos is None else self._sos.tolist(),
-                  "loop_response": None if self._adjoint is None else self._adjoint.h.tolist()}
+                  "loop_response": None if self._adjoint is None else self._adjoint.h.tolist(),
+                  "adjoint": None if self._adjoint is None else self._adjoint.mode}
         arrays = {"learner_state": self._state.copy()}
         if self._adjoint is not None:
             arrays["adjoint_state"] = self._adjoint.state.copy()
@@ -347,7 +352,7 @@ class ClosedLoopLearner:
             ef = config["error_filter"]
             learner = cls(bank, net, config["output_weights"],
                           None if ef is None else np.array(ef), config["lag"],
-                          loop_response=config.get("loop_response"))
+                          loop_response=config.get("loop_response"), adjoint=config.get("adjoint") or "incremental")
         except (KeyError, TypeError) as exc:
             raise ValueError(f"{path}: invalid learner configuration: {exc}") from None
         state = require(arrays, "learner_state", learner._state.shape, path)

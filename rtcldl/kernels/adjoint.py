@@ -9,6 +9,11 @@ against the current weights. Built from the public kernels (``learner_parts``,
 ``bank_step``, ``network_forward``, ``network_learn``); nothing is allocated
 per tick.
 
+``MODE_INCREMENTAL`` spends ``E_t`` at once instead: ``-h_j E_t c`` through
+each stored pass of tick ``t-j`` (up to ``K`` back-propagations per tick, no
+added delay; for a one-layer linear net this is filtered-x). Both modes sum to
+the same gradient.
+
 Adjoint layout (int64): a header (``ADJ_*``) then ``n_seg`` ``(offset, length)``
 pairs locating the pass inside the network's state (built in ``rtcldl._adjoint``
 from the one field declaration there). Adjoint state (float64): the fields
@@ -42,7 +47,11 @@ ADJ_OFF_COUNT = 10
 ADJ_OFF_STATUS = 11
 ADJ_LEARNING = 12  # index of the learner's "learning" flag in the learner's state
 ADJ_TICKS = 13     # index of the learner's tick counter in the learner's state
-ADJ_HDR = 14
+ADJ_MODE = 14      # MODE_DELAYED or MODE_INCREMENTAL
+ADJ_HDR = 15
+
+MODE_DELAYED = 0
+MODE_INCREMENTAL = 1
 
 
 @kernel
@@ -100,8 +109,22 @@ def adjoint_tick(lstate, llayout, astate, alayout, x, error: float) -> float:
         if a != a:
             astate[alayout[ADJ_OFF_STATUS]] = ERR_OUTPUT_NONFINITE
             return math.nan
+    learning = lstate[alayout[ADJ_LEARNING]] != 0.0
+    if learning and alayout[ADJ_MODE] == MODE_INCREMENTAL:
+        # E_t's share of every stored pass's gradient, now: h_j E_t through the pass of t-j.
+        for j in range(0 if lag0 else 1, K):
+            if h[j] == 0.0 or t - j < 0:
+                continue
+            _copy_pass(ns, alayout, ring[(t - j) % K], False)
+            for k in range(nout):
+                e[k] = -h[j] * error * c[k]
+            st = network_learn(ns, nl, e)
+            if st != OK:
+                astate[alayout[ADJ_OFF_STATUS]] = st
+                return math.nan
+        learning = False
     s = t - K + 1
-    if s >= 0 and lstate[alayout[ADJ_LEARNING]] != 0.0:
+    if s >= 0 and learning:
         # e~_s = sum_k h_k E_{s+k}; E_t (k = K-1) is not in the ring yet.
         et = h[K - 1] * error
         for k in range(K - 1):

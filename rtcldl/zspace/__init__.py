@@ -52,6 +52,7 @@ from rtcldl.zspace.errorfilter import ErrorFilter, design_error_filter
 from rtcldl.zspace.linefollower import LineFollowerModel, line_follower_loop
 from rtcldl.zspace.plots import bode_plot, pole_zero_plot
 from rtcldl.zspace.response import loop_response
+from rtcldl.zspace.identify import IdentifiedModel, fit_arx, fit_fir, q_r_from_trace, trace_from_csv
 
 __all__ = [
     "ReflexLoop",
@@ -70,4 +71,9 @@ __all__ = [
     "bode_plot",
     "pole_zero_plot",
     "loop_response",
+    "IdentifiedModel",
+    "fit_arx",
+    "fit_fir",
+    "q_r_from_trace",
+    "trace_from_csv",
 ]

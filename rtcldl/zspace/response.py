@@ -31,7 +31,7 @@ def _t_r(model: Any):
 
 
 def loop_response(model: Any, n: int | None = None, *, gain: float = 1.0, tol: float = 1e-4,
-                  max_len: int = 400) -> np.ndarray:
+                  max_len: int = 400, normalise: str = "none") -> np.ndarray:
     """``h[k] = dE_t/dA_P(t-k)``, ``k = 0..K-1``, for ``ClosedLoopLearner(loop_response=h)``.
 
     Parameters
@@ -46,6 +46,10 @@ def loop_response(model: Any, n: int | None = None, *, gain: float = 1.0, tol: f
         cut at ``max_len``).
     gain : float
         Factor from the network's action to the loop input.
+    normalise : {"none", "dc"}
+        ``"none"``: the exact gradient of ``1/2 sum E^2``. ``"dc"``: ``h / |sum h|``,
+        the same direction with unit gain at DC, so that a learning rate means
+        what it means with ``T_R = 1`` (whose ``e = E`` is ``-T_R`` at unit DC gain).
 
     Returns
     -------
@@ -54,11 +58,13 @@ def loop_response(model: Any, n: int | None = None, *, gain: float = 1.0, tol: f
     """
     if isinstance(gain, bool) or not isinstance(gain, numbers.Real) or not np.isfinite(gain):
         raise ValueError(f"gain must be a finite real number, got {gain!r}")
+    if normalise not in ("none", "dc"):
+        raise ValueError(f"normalise must be 'none' or 'dc', got {normalise!r}")
     sys = _t_r(model)
     if n is not None:
         if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 1:
             raise ValueError(f"n must be a positive integer, got {n!r}")
-        return np.ascontiguousarray(time_response(sys, int(n)).y * float(gain))
+        return _normalised(time_response(sys, int(n)).y * float(gain), normalise)
     if isinstance(max_len, bool) or not isinstance(max_len, numbers.Integral) or max_len < 2:
         raise ValueError(f"max_len must be an integer >= 2, got {max_len!r}")
     if not (isinstance(tol, numbers.Real) and 0.0 < tol < 1.0):
@@ -69,4 +75,13 @@ def loop_response(model: Any, n: int | None = None, *, gain: float = 1.0, tol: f
         raise ValueError("model: T_R's impulse response is zero over max_len samples")
     above = np.nonzero(np.abs(h) >= tol * peak)[0]
     k = int(max(above[-1] + 1, 2))
-    return np.ascontiguousarray(h[:k])
+    return _normalised(h[:k], normalise)
+
+
+def _normalised(h: np.ndarray, normalise: str) -> np.ndarray:
+    if normalise == "dc":
+        dc = float(np.sum(h))
+        if not np.isfinite(dc) or abs(dc) < 1e-12 * max(1.0, float(np.sum(np.abs(h)))):
+            raise ValueError("model: h has no finite non-zero DC gain; use normalise='none'")
+        h = h / abs(dc)
+    return np.ascontiguousarray(h)
