@@ -33,6 +33,7 @@ def make_all(figs: dict[str, Any], out_dir: str) -> list[tuple[str, str]]:
         ("4cos", _descent, "Cosine between the learner's update and the true descent direction"),
         ("5", _learning, "Learning goal: moving RMS of E (relative to reflex only)"),
         ("6", _lf_model, "Line follower: small-signal response, simulation vs derived model"),
+        ("9", _stability, "When T_R = 1 learns: phase of -T_R e^{jw lag} over the filter bank's passband"),
     ):
         data = figs.get(key)
         if data:
@@ -183,3 +184,35 @@ def _bode_pz(out_dir, figs) -> list[tuple[str, str]]:
     made.append(("Poles and zeros, line follower", os.path.basename(pole_zero_plot(
         [m.q_r, m.T_R], os.path.join(out_dir, "pz_linefollower.png"), ["Q_R", "T_R"], "line follower"))))
     return made
+
+
+def _stability(d, figs, out_dir):
+    """The filtered-x phase condition over frequency for a few loops, with the resonator bank's passband."""
+    from rtcldl.zspace.learnstab import bank_power, phase_condition
+
+    from .gradient import stability_limit
+    from .linear_loop import LoopSpec, make_bank
+
+    plt = _plt()
+    fig, (a, b) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5), gridspec_kw={"height_ratios": [3, 1]})
+    sos = make_bank(5, "resonator").sos
+    for i, (fam, dl, fr) in enumerate((("delay", 1, 0.5), ("delay", 2, 0.5), ("integrator", 1, 0.5),
+                                        ("integrator", 2, 0.5), ("delay", 1, 0.9))):
+        spec = LoopSpec(fam, dl, fr * stability_limit(fam, dl))
+        pc = phase_condition(spec.zspace(), sos, lag=1)
+        a.plot(pc.omega / (2 * np.pi), pc.phase_deg, color=f"C{i}", lw=1, label=spec.label)
+    a.axhspan(-90, 90, color="g", alpha=0.07)
+    for y in (-90, 90):
+        a.axhline(y, color="k", lw=0.6, ls="--")
+    a.set_ylabel("angle(-T_R e^{jw lag}) (deg)")
+    a.set_ylim(-185, 185)
+    a.legend(fontsize="x-small")
+    a.set_title("T_R = 1 descends where the phase stays within +-90 deg (lag 1)")
+    om = np.linspace(0, np.pi, 1024)
+    p = bank_power(sos, om)
+    b.plot(om / (2 * np.pi), 10 * np.log10(p / p.max()), "k", lw=1)
+    b.axhline(-20, color="r", lw=0.6, ls="--")
+    b.set_ylabel("bank power (dB)")
+    b.set_ylim(-60, 3)
+    b.set_xlabel("frequency (cycles/tick)")
+    return _save(fig, out_dir, "fig_stability.png")
