@@ -14,6 +14,8 @@ and ``dy/dW^l = delta^l (x) Lambda^{l-1}``.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 import rtcldl
@@ -135,6 +137,7 @@ def check_gradient(n: int = 400, seed: int = 0, loops=GRAD_LOOPS):
 
 
 # ---------------------------------------------------------------- cosine sweep
+@functools.lru_cache(maxsize=None)
 def stability_limit(family: str, delay: int) -> float:
     """Largest stable P gain of the family (bisection on rtcldl.zspace's stability)."""
     lo, hi = 0.0, 4.0
@@ -165,7 +168,7 @@ def update_direction(spec: LoopSpec, d: np.ndarray, error_filter=None, eta: floa
 def cosine_sweep(n: int = 1000, seed: int = 0, delays=(1, 2, 3, 4),
                  fractions=(0.0, 0.1, 0.25, 0.5, 0.75, 0.85, 0.9, 0.95, 0.97), bank: str = "resonator",
                  seeds=None, rules=("T_R=1", "T_R filter")):
-    """Cosine between each rule's update and the true descent direction -dJ/dw.
+    """Cosine between each rule's update and the true descent direction -dJ/dw (central FD of the loop).
 
     For both Q_R families, loop delays ``delays`` and P gains at ``fractions``
     of the stability limit; the network is the linear one over the paper's
@@ -178,38 +181,58 @@ def cosine_sweep(n: int = 1000, seed: int = 0, delays=(1, 2, 3, 4),
 
     seeds = [seed] if seeds is None else list(seeds)
     rows = []
+    data = {}
     for sd in seeds:
         d = disturbance(n, sd + 5)
-        g = make_bank(BANKS[bank], bank).run(d.reshape(-1, 1))  # dA_P/dW of the linear net: the bank's outputs
-        for family in ("delay", "integrator"):
-            for dl in delays:
-                hmax = stability_limit(family, dl)
-                for r in fractions:
-                    spec = LoopSpec(family, dl, r * hmax)
+        data[sd] = (d, make_bank(BANKS[bank], bank).run(d.reshape(-1, 1)))  # dA_P/dW of the linear net
+    for family in ("delay", "integrator"):
+        for dl in delays:
+            hmax = stability_limit(family, dl)
+            for r in fractions:
+                spec = LoopSpec(family, dl, r * hmax)
+                loop = spec.zspace()
+                # H_R = 0 on the integrator: T_R = -Q_R keeps the pole at 1, no stable filter.
+                filt = (design_error_filter(loop).sos if "T_R filter" in rules and loop.stability().stable
+                        else None)
+                h = adjoint_response(spec, n) if "adjoint" in rules else None
+                for sd in seeds:
+                    d, g = data[sd]
                     e = run_loop(spec, d).e  # w = 0: A_P = 0
-                    descent = -zspace_gradient(spec, e, g)
+                    descent = -fd_linear(spec, d, g)
                     row = {"family": family, "delay": dl, "fraction": r, "gain": spec.gain, "bank": bank,
                            "seed": sd}
                     # Eq. 16 with T_R = +1 substituted literally: descent would be dw ~ -E x Lambda.
-                    lit = -(e @ g)
-                    row["literal T_R=+1"] = _cos(lit, descent)
-                    loop = spec.zspace()
+                    row["literal T_R=+1"] = _cos(-(e @ g), descent)
                     for name in rules:
                         if name == "T_R=1":
                             upd = update_direction(spec, d, None, bank=bank)
                         elif name == "T_R filter":
-                            # H_R = 0 on the integrator: T_R = -Q_R keeps the pole at 1, no stable filter.
-                            if not loop.stability().stable:
+                            if filt is None:
                                 row[name] = float("nan")
                                 continue
-                            upd = update_direction(spec, d, design_error_filter(loop).sos, bank=bank)
+                            upd = update_direction(spec, d, filt, bank=bank)
                         elif name == "adjoint":
-                            upd = adjoint_direction(spec, d, bank=bank)
+                            upd = adjoint_direction(spec, d, bank=bank, h=h)
                         else:
                             raise ValueError(f"unknown rule {name!r}")
                         row[name] = _cos(upd, descent)
                     rows.append(row)
     return rows
+
+
+def fd_linear(spec: LoopSpec, d: np.ndarray, u: np.ndarray, step: float = 1.0) -> np.ndarray:
+    """dJ/dw at w = 0 of the linear net ``A_P = w.u(t)`` by finite differences of the simulated loop.
+
+    The loop is linear, so E is affine in ``w``: ``E(step e_i) - E(0) = step G_i``
+    exactly (up to rounding), and ``dJ/dw_i = 2 sum_t E_t G_i(t)`` with
+    ``J = sum E^2``: one extra run per weight.
+    """
+    e0 = run_loop(spec, d).e
+    out = np.zeros(u.shape[1])
+    for i in range(u.shape[1]):
+        g = (run_loop(spec, d, a_p=step * u[:, i]).e - e0) / step
+        out[i] = 2.0 * float(np.dot(e0, g))
+    return out
 
 
 def _cos(a: np.ndarray, b: np.ndarray) -> float:
@@ -224,7 +247,7 @@ def adjoint_response(spec: LoopSpec, n: int) -> np.ndarray:
 
 
 def adjoint_direction(spec: LoopSpec, d: np.ndarray, eta: float = 1e-10, bank: str = "resonator",
-                      k: int | None = None) -> np.ndarray:
+                      k: int | None = None, h: np.ndarray | None = None) -> np.ndarray:
     """The accumulated update of ``ClosedLoopLearner(loop_response=h)`` over the window, per unit eta.
 
     The learner sees E for the ``n`` ticks of the window and 0 after them, and
@@ -233,10 +256,13 @@ def adjoint_direction(spec: LoopSpec, d: np.ndarray, eta: float = 1e-10, bank: s
     update is then the gradient of the window's J (up to truncating h at K).
     """
     n = d.size
-    k = n if k is None else k
-    h = adjoint_response(spec, k)
+    if h is None:
+        h = adjoint_response(spec, n if k is None else k)
+    k = h.size
+    # The delayed mode: one back-propagation per tick (the incremental one, K per tick, sums to the same
+    # gradient; check 4deep compares both).
     learner = make_learner(n_filters=BANKS[bank], bank=bank, learning_rate=eta, init="zeros", lag=1,
-                           loop_response=h)
+                           loop_response=h, adjoint="delayed")
     run = run_loop(spec, d, controller=learner.step)
     flush_learner(learner, k)
     del run
