@@ -20,7 +20,7 @@ import numpy as np
 
 import rtcldl
 from .checks import CheckResult, _within, claim
-from .linear_loop import LoopSpec, disturbance, forced, make_bank, make_learner, run_loop
+from .linear_loop import LoopSpec, disturbance, fixed_action_error, forced, make_bank, make_learner, run_loop
 
 GRAD_LOOPS = (LoopSpec("delay", 1, 0.5), LoopSpec("delay", 2, 0.9),
               LoopSpec("integrator", 1, 0.5), LoopSpec("integrator", 2, 0.9))
@@ -223,14 +223,16 @@ def cosine_sweep(n: int = 1000, seed: int = 0, delays=(1, 2, 3, 4),
 def fd_linear(spec: LoopSpec, d: np.ndarray, u: np.ndarray, step: float = 1.0) -> np.ndarray:
     """dJ/dw at w = 0 of the linear net ``A_P = w.u(t)`` by finite differences of the simulated loop.
 
-    The loop is linear, so E is affine in ``w``: ``E(step e_i) - E(0) = step G_i``
+    The loop is simulated in the time domain (:func:`fixed_action_error`, the
+    hand-written difference equation, not python-control). It is linear, so E is affine in ``w``: ``E(step e_i) - E(0) = step G_i``
     exactly (up to rounding), and ``dJ/dw_i = 2 sum_t E_t G_i(t)`` with
     ``J = sum E^2``: one extra run per weight.
     """
-    e0 = run_loop(spec, d).e
+    zero = np.zeros(d.size)
+    e0 = fixed_action_error(spec, d, zero)
     out = np.zeros(u.shape[1])
     for i in range(u.shape[1]):
-        g = (run_loop(spec, d, a_p=step * u[:, i]).e - e0) / step
+        g = (fixed_action_error(spec, d, step * u[:, i]) - e0) / step
         out[i] = 2.0 * float(np.dot(e0, g))
     return out
 

@@ -83,7 +83,9 @@ def check_learning_goal(n: int = 6000, seed: int = 0, loops=GOAL_LOOPS, eta: flo
         res.name += ", Q_R delay 2 > lag"
         res.note += "; " + _mismatch_probe(d, rule, mismatch[0], eta, seed)
         out.append(claim(res, "ClosedLoopLearner(loop_response=h) converges here (row 5 gradient-following)"))
-    res = _goal(d, "adjoint", tuple(loops) + tuple(mismatch), eta, seed, curves)
+    # E reaches 1 % by tick ~3600 in the delay-2 loop; A_P -> A_P^d needs longer: 1.5 n ticks.
+    d_long = disturbance(int(1.5 * n), seed + 8, pole=POLE)
+    res = _goal(d_long, "adjoint", tuple(loops) + tuple(mismatch), eta, seed, curves)
     res.key = "5-adjoint"
     res.name = "5 learning goal, gradient-following learner (loop_response), Q_R delay 1 and 2"
     out.append(res)

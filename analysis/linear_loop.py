@@ -173,6 +173,20 @@ def run_loop(spec: LoopSpec, d: np.ndarray, controller: Optional[Controller] = N
     return LoopRun(e=e, a_p=ap, a_r=ar, s_a=s[pad:].copy(), x=x[pad:].copy(), d=d, s_d=s_d)
 
 
+def fixed_action_error(spec: LoopSpec, d: np.ndarray, a_p: np.ndarray) -> np.ndarray:
+    """E of :func:`run_loop` with a fixed ``a_p`` (S_d = 0), by ``scipy.signal.lfilter`` on the same
+    hand-written difference equation: ``S = Q_R (D z^-T + H_R E + A_P)``, ``E = -S`` gives
+    ``(a + H_R b) S = b (D z^-T + A_P)`` (a vectorised twin; ``tests`` compare the two)."""
+    from scipy.signal import lfilter
+
+    b, a = spec.coefficients()
+    n = max(a.size, b.size)
+    bp, ap = np.r_[b, np.zeros(n - b.size)], np.r_[a, np.zeros(n - a.size)]
+    x = np.asarray(a_p, dtype=float).copy()
+    x[spec.T:] += d[: d.size - spec.T]
+    return -lfilter(bp, ap + spec.gain * bp, x)
+
+
 def deadbeat_action(spec: LoopSpec, d: np.ndarray) -> np.ndarray:
     """A causal ``A_P`` that forces ``E[t] = 0`` for every ``t``, found by
     solving the time-domain recursion tick by tick (not from ``A_P^d``).

@@ -100,6 +100,8 @@ class ClosedLoopLearner:
     error_filter : (b, a), SOS array, object with ``.sos``, or None
         Causal IIR model of ``T_R`` applied to ``E`` before propagation
         (per error channel, with its own state); None means ``e = E``.
+        Not the gradient: filtering E adds the loop's phase lag (see
+        ``rtcldl.zspace.errorfilter``); ``loop_response`` follows the gradient.
     lag : {1, 0}
         Timing of learning relative to the forward pass (see the module docstring).
     loop_response : (K,) array_like or None

@@ -16,9 +16,13 @@ predictive action, is
 This package builds these as python-control discrete-time transfer functions
 with an explicit sample time, reports poles and stability, DC gain, step,
 impulse and frequency responses as small result objects, derives the
-simulated line follower's Q_R from the simulation's configuration, and designs
-a causal IIR error filter that models T_R for
-:class:`rtcldl.ClosedLoopLearner`.
+simulated line follower's Q_R from the simulation's configuration, gives the
+loop response ``h`` for ``ClosedLoopLearner(loop_response=h)`` (the learner that
+follows the true gradient), the T_R = 1 learning-stability condition
+(:mod:`rtcldl.zspace.learnstab`), margins and the stable gain interval
+(:mod:`rtcldl.zspace.margins`; ``rtcldl analyse --loop FILE``), identification
+of Q_R from logs (:mod:`rtcldl.zspace.identify`) and the older causal error
+filter (:func:`design_error_filter`: not the gradient, see its notes).
 
 python-control is imported inside the functions that need it: ``import
 rtcldl`` never imports this package, and importing this package costs no
@@ -31,9 +35,10 @@ Example
 >>> print(loop.T_R)                       # doctest: +SKIP
 >>> loop.stability().stable, round(loop.dc_gain(), 6)
 (True, -2.0)
->>> f = design_error_filter(loop)         # for ClosedLoopLearner(error_filter=f.sos)
->>> round(f.dc_gain, 12)
-1.0
+>>> from rtcldl.zspace import loop_response
+>>> h = loop_response(loop)               # for ClosedLoopLearner(bank, net, loop_response=h)
+>>> float(h[0]), float(h[1]), float(h[2])
+(0.0, 0.0, -1.0)
 """
 from __future__ import annotations
 

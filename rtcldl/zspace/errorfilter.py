@@ -23,10 +23,19 @@ Sign and normalisation (the contract of :func:`design_error_filter`)
   ``-T_R`` (the exact gradient scale); ``"peak"`` divides by ``max |F|`` on the
   unit circle.
 
-A causal filter cannot realise the adjoint ``T_R(1/z)`` that the exact
-gradient correlates with (paper eq. 14, ``Lambda(-z)`` read as
-``Lambda(z^-1)``); where ``-T_R`` has a large phase lag the filtered update
-can be a worse direction than ``T_R = 1``. ``analysis/`` measures this.
+Phase behaviour (why this filter is not the gradient)
+----------------------------------------------------
+The gradient of ``sum E_t^2`` is ``sum_t E_t (T_R * dA_P/dw)_t``: in the
+frequency domain it weights the cross-spectrum of ``E`` and ``dA_P/dw`` with
+``conj(T_R)``. Filtering ``E`` causally with ``F ~ -T_R`` weights it with
+``F`` itself, so the filter *adds* the closed-loop phase lag instead of
+removing it: the update is a descent direction only where the phase of
+``-T_R`` (plus the lag) stays small over the filter bank's passband, and
+``rtcldl analyse`` (row 4) finds it ascending in about one loop in ten of its
+sweep, as often as ``T_R = 1``. To follow the true gradient use
+``ClosedLoopLearner(bank, net, loop_response=rtcldl.zspace.loop_response(loop))``
+(the delayed adjoint: the regressor, not the error, goes through ``T_R``).
+The filter is kept for comparison with earlier results.
 """
 from __future__ import annotations
 
