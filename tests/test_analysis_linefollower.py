@@ -66,11 +66,34 @@ def test_analysis_learner_is_the_simulations_learner_plus_the_filter():
     np.testing.assert_array_equal(a.error, b.error)
 
 
-def test_learning_comparison_reports_both_rules():
-    res, data = lf.check_linefollower_learning(tracks=("wavy",), seeds=(0,), steps=1500)
+def test_learning_comparison_reports_every_rule_and_the_gradient_learner_is_at_least_as_good():
+    res, data = lf.check_linefollower_learning(tracks=("twisty",), seeds=(0,), steps=2000)
     r = by_key(res)
-    assert r["7-paper"].passed is None and r["7-filter"].passed is None  # reported, not judged
-    assert r["7-paper"].measured > 0 and r["7-filter"].measured > 0
-    assert "Comparison:" in r["7-filter"].note
-    # the filter really changed the run (same seed and track otherwise)
-    assert data["trials"]["T_R=1"][0]["rms"] != data["trials"]["T_R filter"][0]["rms"]
+    assert r["7-paper"].kind == "claim" and r["7-paper"].passed  # T_R = 1 learns (the paper's claim)
+    for key in ("7-gradient", "7-gradient-identified"):
+        g = r[key]
+        assert g.kind == "check" and g.measured <= r["7-paper"].measured and g.passed, g.note
+    # the rules really differ (same seed and track otherwise)
+    rms = {rule: data["trials"][rule][0]["rms"] for rule in data["trials"]}
+    assert len(set(rms.values())) == len(rms)
+
+
+def test_Q_R_identified_from_a_csv_trace_matches_the_derived_model(tmp_path):
+    from rtcldl.zspace import line_follower_loop, q_r_from_trace, trace_from_csv
+
+    from analysis import identification as ident
+
+    s, _ = lf._sim()
+    cfg = sim.SimConfig()
+    e, a, vl, vr = ident.dither_run(s, cfg, 800, seed=2)
+    path = tmp_path / "trace.csv"
+    ident.write_trace(str(path), cfg.dt, e, a, vl, vr)
+    m = q_r_from_trace(trace_from_csv(path), na=2, nb=2, delay=1)
+    assert m.tf.dt == pytest.approx(cfg.dt)
+    true = line_follower_loop(cfg).q_r
+    h_true = lf.forced(true, np.eye(1, 40).ravel())
+    h_fit = lf.forced(m.tf, np.eye(1, 40).ravel())
+    assert np.sqrt(np.mean((h_fit - h_true) ** 2) / np.mean(h_true ** 2)) < 0.01
+    # a wrong structure (no poles) cannot fit a double integrator
+    bad = q_r_from_trace(trace_from_csv(path), structure="fir", nb=3, delay=1)
+    assert bad.nrmse > 10 * m.nrmse
