@@ -71,8 +71,8 @@ def test_cli_without_analysis_dir(tmp_path, monkeypatch):
     from rtcldl.cli import analyse as cli
 
     monkeypatch.setattr(cli, "find_analysis", lambda explicit=None: None)
-    args = type("A", (), {"analysis_dir": None})()
-    assert cli.run(args) == 2
+    args = type("A", (), {"analysis_dir": str(tmp_path), "loop": None})()
+    assert cli.run(args) == 2  # a named directory without the scripts
 
 
 def _r(key, passed, kind="check", note=""):

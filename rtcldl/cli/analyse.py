@@ -1,11 +1,12 @@
 """``rtcldl analyse``: verify the z-space derivation against simulation.
 
-Runs the checks of the repository's ``analysis/`` scripts (they ship with the
-source tree, not with the installed package), prints measured deviation,
-tolerance and PASS/FAIL per check, and with ``--out DIR`` writes a markdown
-report with figures. Exit status: 0, or 1 if a check asserted exact (1,
-2-linear, 4-linear) fails; 2 if the ``analysis`` scripts or python-control
-cannot be found.
+Runs the checks of ``analysis/`` (installed as ``rtcldl.analysis``): every row
+is a check of rtcldl (PASS/FAIL) or a test of a printed claim of the paper or
+of a learning rule's premise (HOLDS/DIFFERS, with the corrected form). With
+``--out DIR`` it writes a markdown report with figures; with ``--loop FILE``
+it analyses your own reflex loop instead. Exit status: 0 if every rtcldl
+check passes, 1 if one fails, crashes or cannot run; 2 for a usage problem (a
+bad loop file, python-control missing).
 """
 from __future__ import annotations
 
@@ -46,6 +47,25 @@ def find_analysis(explicit: str | None = None) -> Path | None:
         if (c / "report.py").is_file() and (c / "__init__.py").is_file():
             return c.resolve()
     return None
+
+
+def _installed() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("rtcldl.analysis") is not None
+
+
+def _load_report(explicit: str | None, where: Path):
+    """The ``report`` module: ``rtcldl.analysis.report`` unless a directory was named."""
+    if str(where) == "rtcldl.analysis":
+        from rtcldl.analysis import report
+
+        return report
+    if str(where.parent) not in sys.path:
+        sys.path.insert(0, str(where.parent))
+    from analysis import report  # a source tree named by --analysis-dir / RTCLDL_ANALYSIS_DIR
+
+    return report
 
 
 def run_loop_file(args: argparse.Namespace) -> int:
@@ -113,7 +133,8 @@ def run(args: argparse.Namespace) -> int:
     """Run the checks (or, with ``--loop``, analyse a loop file); return the exit status."""
     if getattr(args, "loop", None):
         return run_loop_file(args)
-    where = find_analysis(getattr(args, "analysis_dir", None))
+    explicit = getattr(args, "analysis_dir", None) or os.environ.get("RTCLDL_ANALYSIS_DIR")
+    where = find_analysis(explicit) if explicit or not _installed() else Path("rtcldl.analysis")
     if where is None:
         print("rtcldl analyse: cannot find the analysis/ scripts; run from a source checkout or pass "
               "--analysis-dir", file=sys.stderr)
@@ -123,9 +144,7 @@ def run(args: argparse.Namespace) -> int:
     except ImportError:
         print("rtcldl analyse: python-control is missing; pip install 'rtcldl[analysis]'", file=sys.stderr)
         return 2
-    if str(where.parent) not in sys.path:
-        sys.path.insert(0, str(where.parent))
-    from analysis import report
+    report = _load_report(getattr(args, "analysis_dir", None), where)
 
     only = None if not args.only else [s.strip() for s in args.only.split(",") if s.strip()]
     try:
