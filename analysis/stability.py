@@ -149,7 +149,6 @@ def check_stability(quick: bool = False, seeds=SEEDS):
                   f"{min(r['eta_max'] for r in st) if st else float('nan'):.3g}.."
                   f"{max(r['eta_max'] for r in st) if st else float('nan'):.3g}): {c_ok}; measured = the fraction that "
                   f"does. The bound is necessary, not sufficient: the averaged dynamics ignore the loop's memory, so "
-                  f"learning can fail below it (near the reflex's stability limit, earlier runs found the largest "
-                  f"stable eta at 3-15 % of eta_max)")),
+                  f"learning can fail below it, most of all near the reflex's stability limit")),
     ]
     return res, {"rows": rows}
