@@ -103,12 +103,15 @@ def _descent(d, figs, out_dir):
     for i, bank in enumerate(banks):
         for j, fam in enumerate(fams):
             a = axes[i, j]
-            sel = [r for r in rows if r["bank"] == bank and r["family"] == fam]
+            seed0 = min(r.get("seed", 0) for r in rows)  # one disturbance per curve; the table has all seeds
+            sel = [r for r in rows if r["bank"] == bank and r["family"] == fam and r.get("seed", 0) == seed0]
             for c, dl in enumerate(sorted({r["delay"] for r in sel})):
                 pts = sorted((r for r in sel if r["delay"] == dl), key=lambda r: r["fraction"])
                 x = [r["fraction"] for r in pts]
                 a.plot(x, [r["T_R=1"] for r in pts], "-o", color=f"C{c}", ms=3, label=f"d={dl}, T_R=1")
                 a.plot(x, [r["T_R filter"] for r in pts], "--x", color=f"C{c}", ms=4, label=f"d={dl}, T_R filter")
+                if "adjoint" in pts[0]:
+                    a.plot(x, [r["adjoint"] for r in pts], ":", color=f"C{c}", lw=2, label=f"d={dl}, gradient")
             a.axhspan(-1.05, 0, color="r", alpha=0.08)
             a.axhline(0, color="k", lw=0.6)
             a.set_ylim(-1.05, 1.05)

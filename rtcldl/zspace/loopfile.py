@@ -122,7 +122,10 @@ def _coeffs(tbl: dict, table: str, key: str, where: str) -> np.ndarray:
 
 def load_loop(path: str | os.PathLike) -> LoopFile:
     """Read a loop file (TOML, see the module notes)."""
-    import tomllib
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10: the same parser as a package
+        import tomli as tomllib
 
     try:
         with open(path, "rb") as fh:
