@@ -17,6 +17,7 @@ model of the reflex-loop transfer function.
 """
 from __future__ import annotations
 
+import functools
 import os
 import weakref
 from typing import Any
@@ -191,7 +192,7 @@ class ClosedLoopLearner:
             self._adjoint = adj = AdjointState(state, lay, network, c, loop_response, lag,
                                                off_flags + L.FLAG_LEARNING, off_flags + L.FLAG_TICKS, adjoint)
             self.step = adj.step
-            self.run = lambda predictors, errors: adj.run(predictors, errors, filterbank.n_channels)
+            self.run = functools.partial(adj.run, n_channels=filterbank.n_channels)
 
     # -- the tick ----------------------------------------------------------------
     def step(self, predictors: Any, error: Any) -> float:
