@@ -5,6 +5,8 @@ import subprocess
 import sys
 from types import SimpleNamespace
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -277,27 +279,20 @@ def test_error_slope_continuum_fallback_close_to_the_raster():
     assert k_cont == pytest.approx(cfg.error_slope(), rel=0.05)
 
 
-README_EXAMPLE = '''
-import rtcldl
-from rtcldl.zspace import ReflexLoop, integrator, design_error_filter, bode_plot, pole_zero_plot
-
-q_r = integrator(delay=2, gain=1.0, dt=0.05)    # Q_R = z^-2/(1 - z^-1): integrating, 2 ticks late
-loop = ReflexLoop(q_r, 0.5, T=3)                # H_R = P gain 0.5; D reaches the reflex 3 ticks late
-T_R = loop.T_R                                  # -Q_R/(1 + H_R Q_R), i.e. -control.feedback(Q_R, H_R)
-print(T_R, loop.stability())                    # closed-loop poles, spectral radius, stable?
-print(loop.dc_gain(), loop.impulse_response(20).y)
-bode_plot(T_R, "T_R_bode.png", labels=["T_R"]); pole_zero_plot(T_R, "T_R_pz.png", labels=["T_R"])
-bank = rtcldl.FilterBank(n_channels=1, n_filters=5, min_period=3, max_period=10, q=0.51)
-net = rtcldl.Network(bank.n_outputs, [1], activation="linear", learning_rate=1e-3, init="zeros")
-learner = rtcldl.ClosedLoopLearner(bank, net, error_filter=design_error_filter(loop).sos)
-'''
+def _readme_example() -> str:
+    """The first Python block of the README's "Analyse your reflex loop" section (tested as written)."""
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    section = text.split("## Analyse your reflex loop", 1)[1]
+    return section.split("```python", 1)[1].split("```", 1)[0]
 
 
 def test_readme_example_runs(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     ns: dict = {}
-    exec(compile(README_EXAMPLE, "README", "exec"), ns)
+    exec(compile(_readme_example(), "README", "exec"), ns)
     assert ns["loop"].stability().stable and ns["loop"].dc_gain() == pytest.approx(-2.0)
-    assert (tmp_path / "T_R_bode.png").stat().st_size > 1000 and (tmp_path / "T_R_pz.png").exists()
-    assert ns["learner"].error_filter is not None
+    np.testing.assert_allclose(ns["h"][:5], [0.0, 0.0, -1.0, -1.0, -0.5], atol=1e-12)
+    assert ns["h"].size == 29 and ns["learner"].error_filter is None
+    p = np.zeros(1)
+    ns["learner"].step(p, 0.1)  # the gradient-following learner runs
     assert "Stability(" in capsys.readouterr().out
