@@ -240,3 +240,22 @@ def test_vectorised_fixed_action_loop_equals_the_tick_by_tick_loop():
             spec = LoopSpec(fam, dl, 0.6 * stability_limit(fam, dl))
             np.testing.assert_allclose(fixed_action_error(spec, d, a), run_loop(spec, d, a_p=a).e,
                                        rtol=1e-10, atol=1e-12)
+
+
+def test_adjoint_kernel_is_callable_from_user_njit_code():
+    from numba import njit
+
+    from rtcldl.kernels.adjoint import adjoint_tick
+
+    @njit
+    def my_loop(ls, ll, ast, al, P, E, out):
+        for t in range(P.shape[0]):
+            out[t] = adjoint_tick(ls, ll, ast, al, P[t], E[t])
+
+    l1, _, P, E, _ = _setup(1, "incremental", seed=7)
+    l2, _, _, _, _ = _setup(1, "incremental", seed=7)
+    out = np.empty(P.shape[0])
+    my_loop(l1.kernel_args[0], l1.kernel_args[1], l1._adjoint.state, l1._adjoint.layout, P, E, out)
+    np.testing.assert_array_equal(out, l2.run(P, E))
+    for w1, w2 in zip(l1.network.weights, l2.network.weights):
+        np.testing.assert_array_equal(w1, w2)
