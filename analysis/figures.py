@@ -33,6 +33,7 @@ def make_all(figs: dict[str, Any], out_dir: str) -> list[tuple[str, str]]:
         ("4cos", _descent, "Cosine between the learner's update and the true descent direction"),
         ("5", _learning, "Learning goal: moving RMS of E (relative to reflex only)"),
         ("6", _lf_model, "Line follower: small-signal response, simulation vs derived model"),
+        ("9", _stability, "When T_R = 1 learns: phase of -T_R e^{jw lag} over the filter bank's passband"),
     ):
         data = figs.get(key)
         if data:
@@ -102,12 +103,15 @@ def _descent(d, figs, out_dir):
     for i, bank in enumerate(banks):
         for j, fam in enumerate(fams):
             a = axes[i, j]
-            sel = [r for r in rows if r["bank"] == bank and r["family"] == fam]
+            seed0 = min(r.get("seed", 0) for r in rows)  # one disturbance per curve; the table has all seeds
+            sel = [r for r in rows if r["bank"] == bank and r["family"] == fam and r.get("seed", 0) == seed0]
             for c, dl in enumerate(sorted({r["delay"] for r in sel})):
                 pts = sorted((r for r in sel if r["delay"] == dl), key=lambda r: r["fraction"])
                 x = [r["fraction"] for r in pts]
                 a.plot(x, [r["T_R=1"] for r in pts], "-o", color=f"C{c}", ms=3, label=f"d={dl}, T_R=1")
                 a.plot(x, [r["T_R filter"] for r in pts], "--x", color=f"C{c}", ms=4, label=f"d={dl}, T_R filter")
+                if "adjoint" in pts[0]:
+                    a.plot(x, [r["adjoint"] for r in pts], ":", color=f"C{c}", lw=2, label=f"d={dl}, gradient")
             a.axhspan(-1.05, 0, color="r", alpha=0.08)
             a.axhline(0, color="k", lw=0.6)
             a.set_ylim(-1.05, 1.05)
@@ -158,7 +162,7 @@ def _lf_model(d, figs, out_dir):
 
 def _bode_pz(out_dir, figs) -> list[tuple[str, str]]:
     """Bode and pole-zero plots of T_R: linear test loops and (if the sim loads) the line follower."""
-    from analysis.linear_loop import LoopSpec
+    from .linear_loop import LoopSpec
     from rtcldl.zspace import design_error_filter
     from rtcldl.zspace.plots import bode_plot, pole_zero_plot
 
@@ -183,3 +187,35 @@ def _bode_pz(out_dir, figs) -> list[tuple[str, str]]:
     made.append(("Poles and zeros, line follower", os.path.basename(pole_zero_plot(
         [m.q_r, m.T_R], os.path.join(out_dir, "pz_linefollower.png"), ["Q_R", "T_R"], "line follower"))))
     return made
+
+
+def _stability(d, figs, out_dir):
+    """The filtered-x phase condition over frequency for a few loops, with the resonator bank's passband."""
+    from rtcldl.zspace.learnstab import bank_power, phase_condition
+
+    from .gradient import stability_limit
+    from .linear_loop import LoopSpec, make_bank
+
+    plt = _plt()
+    fig, (a, b) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5), gridspec_kw={"height_ratios": [3, 1]})
+    sos = make_bank(5, "resonator").sos
+    for i, (fam, dl, fr) in enumerate((("delay", 1, 0.5), ("delay", 2, 0.5), ("integrator", 1, 0.5),
+                                        ("integrator", 2, 0.5), ("delay", 1, 0.9))):
+        spec = LoopSpec(fam, dl, fr * stability_limit(fam, dl))
+        pc = phase_condition(spec.zspace(), sos, lag=1)
+        a.plot(pc.omega / (2 * np.pi), pc.phase_deg, color=f"C{i}", lw=1, label=spec.label)
+    a.axhspan(-90, 90, color="g", alpha=0.07)
+    for y in (-90, 90):
+        a.axhline(y, color="k", lw=0.6, ls="--")
+    a.set_ylabel("angle(-T_R e^{jw lag}) (deg)")
+    a.set_ylim(-185, 185)
+    a.legend(fontsize="x-small")
+    a.set_title("T_R = 1 descends where the phase stays within +-90 deg (lag 1)")
+    om = np.linspace(0, np.pi, 1024)
+    p = bank_power(sos, om)
+    b.plot(om / (2 * np.pi), 10 * np.log10(p / p.max()), "k", lw=1)
+    b.axhline(-20, color="r", lw=0.6, ls="--")
+    b.set_ylabel("bank power (dB)")
+    b.set_ylim(-60, 3)
+    b.set_xlabel("frequency (cycles/tick)")
+    return _save(fig, out_dir, "fig_stability.png")

@@ -173,6 +173,20 @@ def run_loop(spec: LoopSpec, d: np.ndarray, controller: Optional[Controller] = N
     return LoopRun(e=e, a_p=ap, a_r=ar, s_a=s[pad:].copy(), x=x[pad:].copy(), d=d, s_d=s_d)
 
 
+def fixed_action_error(spec: LoopSpec, d: np.ndarray, a_p: np.ndarray) -> np.ndarray:
+    """E of :func:`run_loop` with a fixed ``a_p`` (S_d = 0), by ``scipy.signal.lfilter`` on the same
+    hand-written difference equation: ``S = Q_R (D z^-T + H_R E + A_P)``, ``E = -S`` gives
+    ``(a + H_R b) S = b (D z^-T + A_P)`` (a vectorised twin; ``tests`` compare the two)."""
+    from scipy.signal import lfilter
+
+    b, a = spec.coefficients()
+    n = max(a.size, b.size)
+    bp, ap = np.r_[b, np.zeros(n - b.size)], np.r_[a, np.zeros(n - a.size)]
+    x = np.asarray(a_p, dtype=float).copy()
+    x[spec.T:] += d[: d.size - spec.T]
+    return -lfilter(bp, ap + spec.gain * bp, x)
+
+
 def deadbeat_action(spec: LoopSpec, d: np.ndarray) -> np.ndarray:
     """A causal ``A_P`` that forces ``E[t] = 0`` for every ``t``, found by
     solving the time-domain recursion tick by tick (not from ``A_P^d``).
@@ -215,7 +229,7 @@ def deadbeat_action(spec: LoopSpec, d: np.ndarray) -> np.ndarray:
 
 def make_learner(n_filters: int = 5, layer_sizes=(1,), activation: str = "linear", learning_rate: float = 0.0,
                  seed: int = 0, init: str = "uniform_symmetric", bank: str = "resonator",
-                 error_filter=None, lag: int = 1, init_scale=None):
+                 error_filter=None, lag: int = 1, init_scale=None, loop_response=None, adjoint="incremental"):
     """A ``ClosedLoopLearner`` for the one-predictor test loop (public API only).
 
     ``bank="resonator"`` is the paper's bank (periods 3..10 ticks, Q = 0.51);
@@ -224,6 +238,8 @@ def make_learner(n_filters: int = 5, layer_sizes=(1,), activation: str = "linear
     fb = make_bank(n_filters, bank)
     net = rtcldl.Network(n_inputs=fb.n_outputs, layer_sizes=list(layer_sizes), activation=activation,
                          learning_rate=learning_rate, seed=seed, init=init, bias=False, init_scale=init_scale)
+    if loop_response is not None:  # only passed when used: the keyword is the gradient learner's
+        return rtcldl.ClosedLoopLearner(fb, net, lag=lag, loop_response=loop_response, adjoint=adjoint)
     return rtcldl.ClosedLoopLearner(fb, net, error_filter=error_filter, lag=lag)
 
 
