@@ -122,7 +122,7 @@ class RobotConfig:
     propagation: str = "local"
     learning_rate: float = 0.2
     init: str = "uniform_symmetric"
-    init_scale: float | None = None
+    init_scale: float | tuple[float, ...] | None = None
     seed: int = 0
     camera_reflex_ticks: int = 1
     camera_stop_ticks: int = 30
@@ -139,6 +139,8 @@ class RobotConfig:
         object.__setattr__(self, "error_weights", tuple(float(w) for w in self.error_weights))
         object.__setattr__(self, "output_weights", tuple(float(w) for w in self.output_weights))
         object.__setattr__(self, "roi", tuple(float(r) for r in self.roi))
+        if isinstance(self.init_scale, list):
+            object.__setattr__(self, "init_scale", tuple(self.init_scale))
         positive = ("rate_hz", "v0", "servo_gain", "servo_max_speed", "wheel_base",
                     "sensor_ahead", "sensor_pitch", "min_period", "max_period", "q",
                     "link_timeout_s", "connect_timeout_s", "hello_interval_s", "backoff_min_s",
@@ -245,20 +247,32 @@ class RobotConfig:
         """The robot preset learner: 48 predictors x 5 filters -> 11 x [11] -> 3, ``c = [1, 3, 5]``.
 
         Hidden weights start ``uniform_symmetric`` with ``init_scale`` (None:
-        ``1/sqrt(fan_in)``), the output layer at **zero**, so an untrained
-        robot drives on its reflex alone (as in :class:`rtcldl.sim.LearnerConfig`).
+        ``sqrt(3/fan_in)`` per layer, which keeps the variance of a signal through
+        each layer), the output layer at **zero**, so an untrained robot drives on
+        its reflex alone (as in :class:`rtcldl.sim.LearnerConfig`).  With the
+        library's usual ``1/sqrt(fan_in)`` the forward signal shrinks about
+        threefold per tanh layer, nothing of the camera reaches the eleventh
+        layer, and eta = 0.2 learns nothing (measured: RMS ratio 1.00 after
+        1500 steps, against 0.20 with the default here).
         """
         import numpy as np
 
         import rtcldl
 
         eta = self.learning_rate if learning_rate is None else float(learning_rate)
+        scale = self.init_scale
+        if scale is None:
+            # variance-preserving U[-a, a], a = sqrt(3 / fan_in): with 1/sqrt(fan_in) the
+            # forward signal shrinks ~3x per tanh layer and is gone after eleven
+            fan_in = [self.n_inputs] + [self.hidden_size] * self.hidden_layers
+            scale = [math.sqrt(3.0 / f) for f in fan_in]
         bank = rtcldl.FilterBank(n_channels=self.n_predictors, n_filters=self.n_filters,
                                  min_period=self.min_period, max_period=self.max_period, q=self.q)
         net = rtcldl.Network(n_inputs=bank.n_outputs, layer_sizes=self.layer_sizes,
                              activation=self.activation, learning_rate=eta,
                              seed=self.seed if seed is None else int(seed), init=self.init,
-                             init_scale=self.init_scale, propagation=self.propagation)
+                             init_scale=list(scale) if isinstance(scale, (tuple, list)) else scale,
+                             propagation=self.propagation)
         w = net.weights
         w[-1] = np.zeros_like(w[-1])
         net.set_weights(w, as_initial=True)
