@@ -19,7 +19,9 @@ In lockstep (``lockstep=True``, ``--rate 0``) the loop does not sleep: after
 Arduino advances the world in between), bounded by the link supervision.
 ``clock`` and ``sleep`` are injectable; nothing in a tick blocks on I/O
 except that lockstep wait.  ``tick_ms`` is the host's compute time from the
-start of a tick to the command being written.
+start of a tick to the command being written, without the time the camera
+source took to produce the frame (``camera_ms``: the synthetic renderer in
+lockstep; on hardware the camera thread has the frame ready).
 """
 from __future__ import annotations
 
@@ -43,6 +45,7 @@ class LoopStats:
     def __init__(self) -> None:
         self.ticks = 0
         self.tick_s = array("d")
+        self.camera_s = array("d")
         self.period_s = array("d")
         self.overruns = 0
         self.frames_dropped = 0
@@ -61,7 +64,7 @@ class LoopStats:
             return float(np.percentile(x, f)) if x.size else None
 
         return {"ticks": self.ticks, "overruns": self.overruns, "tick_ms_p50": q(t, 50),
-                "tick_ms_p99": q(t, 99), "tick_ms_max": float(t.max()) if t.size else None,
+                "tick_ms_p99": q(t, 99), "camera_ms_p50": q(np.asarray(self.camera_s) * 1e3, 50), "tick_ms_max": float(t.max()) if t.size else None,
                 "period_ms_p50": q(p, 50),
                 "period_jitter_ms_p99": q(np.abs(jit), 99) if p.size else None,
                 "frames_dropped": self.frames_dropped, "camera_dropouts": self.camera_dropouts,
@@ -132,6 +135,7 @@ class RobotLoop:
                 link.service()
             now = self.clock()
         flags = 0
+        cam_s = 0.0
         e = a_p = a_r = 0.0
         left = right = 0
         p = self._zeros
@@ -146,7 +150,9 @@ class RobotLoop:
             self._down_since = None
             flags |= TL.FLAG_LINKED
             e = self.error.update(sensors.values)
+            c0 = self.clock()
             frame = self.camera.get(now)
+            cam_s = self.clock() - c0
             if frame is None:
                 st.frames_dropped += 1
                 if self._missing == 0:
@@ -176,6 +182,8 @@ class RobotLoop:
             if seq is not None:
                 flags |= TL.FLAG_SENT
         done = self.clock()
+        st.camera_s.append(cam_s)
+        done -= cam_s  # the host's compute: without the time the source took to make the frame
         st.tick_s.append(done - now)
         st.errors.append(e)
         if done - now > cfg.dt and not self.lockstep:

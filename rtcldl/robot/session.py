@@ -9,6 +9,7 @@ real port and camera.  Both return the JSON-ready summary.
 from __future__ import annotations
 
 import os
+import sys
 import time
 from typing import Any
 
@@ -188,14 +189,23 @@ def run_sim(config: RobotConfig | None = None, *, steps: int = 3000, track: Any 
             out["sim_steps"] = plant.steps
         return out, errs
 
-    summary, errs = one(False)
+    # The simulated Arduino is a thread of this process: a short GIL switch interval keeps
+    # each hand-over between it and the loop short (the default 5 ms dominated a tick).
+    old_si = sys.getswitchinterval()
+    sys.setswitchinterval(min(old_si, 5e-4))
+    try:
+        summary, errs = one(False)
+        ref = ref_errs = None
+        if reference:
+            ref, ref_errs = one(True)
+    finally:
+        sys.setswitchinterval(old_si)
     summary.update({"mode": "sim", "lockstep": lockstep, "rate_hz": rate, "track": str(track),
                     "seed": seed, "learning_rate": cfg.learning_rate,
                     "propagation": cfg.propagation, "reflex_only": reflex_only})
     summary["reflex_rms_error"] = None
     summary["success_step"] = None
-    if reference:
-        ref, ref_errs = one(True)
+    if ref is not None:
         summary["reflex_rms_error"] = ref["rms_error"]
         summary["reflex_mean_abs_error"] = ref["mean_abs_error"]
         summary["reflex_stopped_reason"] = ref["stopped_reason"]
