@@ -124,8 +124,9 @@ class FaultPlan:
             dev._mute_until = now + p
             return True
         if kind == "unplug":
-            dev._unplug()
+            dev.plant.set_pulses(1500, 1500)  # no power, no pulses: the servos stop
             dev._unplug_until = now + p
+            dev._unplug()
             return True
         if kind == "stall":
             time.sleep(p)  # the firmware's loop is stuck (the device thread, not the host)
