@@ -67,6 +67,8 @@ def register(subparsers: Any) -> None:
     out = p.add_argument_group("state and output")
     out.add_argument("--log", metavar="DIR", help="write the per-tick log into DIR")
     out.add_argument("--checkpoint", metavar="PATH", help="save the weights here (atomically)")
+    out.add_argument("--checkpoint-every", type=_number(0.01), default=10.0, metavar="S",
+                     help="seconds between checkpoints (default 10; one is always written at exit)")
     out.add_argument("--resume", action="store_true", help="continue from --checkpoint")
     out.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run_command)
@@ -75,7 +77,7 @@ def register(subparsers: Any) -> None:
 def _config(args: argparse.Namespace) -> Any:
     from rtcldl.robot.config import RobotConfig
 
-    kw: dict[str, Any] = {"seed": args.seed}
+    kw: dict[str, Any] = {"seed": args.seed, "checkpoint_every_s": args.checkpoint_every}
     if args.learning_rate is not None:
         kw["learning_rate"] = args.learning_rate
     if args.propagation is not None:

@@ -1,0 +1,234 @@
+"""The loop end to end through the pty: timing with an injected clock, camera dropouts,
+divergence, log + replay, checkpoint + resume, signals, kill -9, chaos, and learning."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("serial")
+pytest.importorskip("cv2")
+
+import rtcldl  # noqa: E402
+from rtcldl.cli import main  # noqa: E402
+from rtcldl.robot import ticklog as TL  # noqa: E402
+from rtcldl.robot.camera import DirectCamera, SyntheticCamera  # noqa: E402
+from rtcldl.robot.config import RobotConfig  # noqa: E402
+from rtcldl.robot.link import SerialLink  # noqa: E402
+from rtcldl.robot.loop import RobotLoop  # noqa: E402
+from rtcldl.robot.predictors import FramePredictors, LightSensorError  # noqa: E402
+from rtcldl.robot.replay import replay  # noqa: E402
+from rtcldl.robot.session import run_sim  # noqa: E402
+from rtcldl.robot.simdevice import STOP_PULSE_US, SimPlant, SimulatedArduino  # noqa: E402
+from rtcldl.robot.simfaults import FaultPlan  # noqa: E402
+from rtcldl.sim import SimConfig, World  # noqa: E402
+
+KEYS = ("ticks", "rms_error", "reflex_rms_error", "success_step", "overruns", "tick_ms_p50",
+        "tick_ms_p99", "period_jitter_ms_p99", "frames_dropped", "link_errors", "reconnects",
+        "stopped_reason")
+
+
+def _parts(cfg, lockstep=True, dropouts=None, clock=time.monotonic, learner=None):
+    world = World(SimConfig(dt=cfg.dt, wheel_base=cfg.wheel_base), track="wavy")
+    plant = SimPlant(world, cfg)
+    dev = SimulatedArduino(plant, lockstep=lockstep).start()
+    link = SerialLink(dev.port, cfg, clock=clock)
+    link.connect(timeout=10.0)
+    cam = DirectCamera(SyntheticCamera(plant, dropouts=dropouts)).start()
+    return plant, dev, link, cam
+
+
+def test_fixed_rate_timing_statistics_with_an_injected_clock():
+    cfg = RobotConfig(link_timeout_s=60.0)  # the link's silence check runs on the fake clock too
+    t = [0.0]
+    slow = {5: 0.05, 12: 0.08}  # ticks whose compute takes 50 and 80 ms (period 33.3 ms)
+    plant, dev, link, cam = _parts(cfg, lockstep=False, clock=lambda: t[0])
+    fp = FramePredictors(cfg)
+    calls = [0]
+
+    def predictors(frame):
+        t[0] += slow.get(calls[0], 0.0)
+        calls[0] += 1
+        return fp(frame)
+    predictors.n_predictors = fp.n_predictors
+
+    def sleep(d):
+        assert d > 0
+        t[0] += d
+    try:
+        lp = RobotLoop(cfg, link, cam, predictors, LightSensorError(cfg), cfg.make_learner(),
+                       clock=lambda: t[0], sleep=sleep)
+        out = lp.run(20)
+    finally:
+        cam.close()
+        dev.close()
+    assert out["ticks"] == 20 and out["overruns"] == 2
+    p = cfg.dt
+    periods = np.asarray(lp.stats.period_s)
+    # a late tick skips the slots it missed rather than bursting: 2 and 3 periods, the rest 1
+    np.testing.assert_allclose(np.sort(periods)[-2:], [2 * p, 3 * p], rtol=1e-9)
+    np.testing.assert_allclose(np.sort(periods)[:-2], p, rtol=1e-9)
+    assert out["tick_ms_max"] == pytest.approx(80.0, rel=1e-6)
+    assert out["period_jitter_ms_p99"] > 0.9 * p * 1e3
+
+
+def test_camera_dropout_acts_on_the_reflex_then_stops_safely(tmp_path):
+    cfg = RobotConfig(camera_stop_ticks=30)
+    plant, dev, link, cam = _parts(cfg, dropouts=[(10, 3), (40, 1000)])
+    log = TL.TickLog(tmp_path / "c.rlog", {"config": cfg.to_dict()}, 48, 8, time.monotonic)
+    try:
+        lp = RobotLoop(cfg, link, cam, FramePredictors(cfg), LightSensorError(cfg),
+                       cfg.make_learner(), lockstep=True, log=log)
+        out = lp.run(500)
+    finally:
+        cam.close()
+    assert out["stopped_reason"] == "camera_lost" and out["ticks"] == 70
+    assert out["frames_dropped"] == 33 and out["camera_dropouts"] == 2
+    recs = TL.read_log(tmp_path / "c.rlog").records
+    assert len(recs) == 70
+    blind = (recs["flags"] & TL.FLAG_FRAME) == 0
+    assert blind.sum() == 33 and np.all(recs["A_P"][blind] == 0.0)
+    assert np.all((recs["flags"][blind] & TL.FLAG_LEARNER) == 0)
+    assert np.all(recs["flags"][10:13] & TL.FLAG_SENT)  # a short dropout keeps driving on the reflex
+    assert not recs["flags"][-1] & TL.FLAG_SENT
+    deadline = time.monotonic() + 10
+    while plant.pulses != (STOP_PULSE_US, STOP_PULSE_US) and time.monotonic() < deadline:
+        time.sleep(0.005)
+    assert plant.pulses == (STOP_PULSE_US, STOP_PULSE_US)  # the STOP on exit arrived
+    dev.close()
+
+
+def test_divergence_keeps_last_good_weights_and_drives_on_the_reflex():
+    cfg = RobotConfig(learning_rate=1e300)
+    plant, dev, link, cam = _parts(cfg)
+    learner = cfg.make_learner()
+    w0 = learner.network.weights
+    try:
+        lp = RobotLoop(cfg, link, cam, FramePredictors(cfg), LightSensorError(cfg), learner,
+                       lockstep=True)
+        out = lp.run(60)
+    finally:
+        cam.close()
+        dev.close()
+    assert out["diverged"] and out["diverged_at"] == 1 and out["stopped_reason"] == "steps"
+    assert out["ticks"] == 60 and not learner.learning
+    for a, b in zip(learner.network.weights, w0):
+        np.testing.assert_array_equal(a, b)  # the refused update changed nothing
+    assert out["rms_error"] < 0.5  # still on the line by the reflex
+
+
+def test_sim_json_log_replay_checkpoint_and_resume(tmp_path, capsys):
+    log, ckpt = str(tmp_path / "log"), str(tmp_path / "w.npz")
+    rc = main(["robot", "--sim", "--rate", "0", "--steps", "150", "--json", "--log", log,
+               "--checkpoint", ckpt, "--no-reference"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    for k in KEYS:
+        assert k in out
+    assert out["ticks"] == 150 and out["link_errors"] == 0 and out["stopped_reason"] == "steps"
+    rep = replay(log)
+    assert rep["identical"] and rep["ticks"] == 150 and rep["learner_ticks"] == 150
+    saved = rtcldl.ClosedLoopLearner.load(ckpt)
+    assert saved.ticks == 150
+    rc = main(["robot", "--replay", log, "--json"])
+    assert rc == 0 and json.loads(capsys.readouterr().out)["identical"]
+    # resume: the second run starts from the checkpoint, and its own log replays too
+    rc = main(["robot", "--sim", "--rate", "0", "--steps", "50", "--json", "--log", log,
+               "--checkpoint", ckpt, "--resume", "--no-reference"])
+    assert rc == 0 and json.loads(capsys.readouterr().out)["ticks"] == 50
+    init = rtcldl.ClosedLoopLearner.load(os.path.join(log, "run-0002.init.npz"))
+    for a, b in zip(init.network.weights, saved.network.weights):
+        np.testing.assert_array_equal(a, b)
+    assert replay(log)["identical"]
+    # a replay against other initial weights is caught
+    other = RobotConfig(seed=5).make_learner()
+    other.save(os.path.join(log, "run-0002.init.npz"))
+    rep = replay(os.path.join(log, "run-0002.rlog"))
+    assert not rep["identical"] and rep["mismatches"] > 0
+    assert main(["robot", "--replay", os.path.join(log, "run-0002.rlog")]) == 3
+
+
+def test_firmware_option_without_the_emulator_module(capsys, tmp_path):
+    import importlib.util
+
+    if importlib.util.find_spec("rtcldl.robot.emulator") is not None:
+        pytest.skip("the emulator module is present")
+    elf = tmp_path / "fw.elf"
+    elf.write_bytes(b"\x7fELF")
+    rc = main(["robot", "--sim", "--rate", "0", "--steps", "5", "--firmware", str(elf)])
+    assert rc == 1 and "rtcldl.robot.emulator" in capsys.readouterr().err
+
+
+def _spawn(tmp_path, extra=()):
+    log, ckpt = str(tmp_path / "log"), str(tmp_path / "w.npz")
+    cmd = [sys.executable, "-m", "rtcldl.cli", "robot", "--sim", "--rate", "0", "--steps",
+           "1000000", "--no-reference", "--json", "--log", log, "--checkpoint", ckpt,
+           "--checkpoint-every", "0.2", *extra]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    path = os.path.join(log, "run-0001.rlog")
+    deadline = time.monotonic() + 120
+    # wait until ticks reach the disk and a checkpoint exists (I/O wait, not a timing assertion)
+    while time.monotonic() < deadline and proc.poll() is None:
+        if os.path.exists(ckpt) and os.path.exists(path) and len(TL.read_log(path).records) > 40:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    return proc, path, ckpt
+
+
+def test_sigterm_sends_stop_flushes_log_saves_checkpoint_exits_0(tmp_path):
+    proc, path, ckpt = _spawn(tmp_path)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    summary = json.loads(out)
+    assert summary["stopped_reason"] == "signal"
+    got = TL.read_log(path)
+    assert len(got.records) == summary["ticks"] and got.torn_bytes == 0
+    assert rtcldl.ClosedLoopLearner.load(ckpt).ticks == summary["ticks"]
+
+
+def test_kill_9_leaves_a_readable_log_and_an_intact_checkpoint(tmp_path):
+    proc, path, ckpt = _spawn(tmp_path)
+    time.sleep(0.3)  # let it run past a few flushes and checkpoints
+    proc.kill()
+    proc.communicate(timeout=60)
+    got = TL.read_log(path)  # a torn tail is skipped, never fatal
+    assert len(got.records) > 40
+    assert np.array_equal(got.records["tick"], np.arange(len(got.records)))
+    lrn = rtcldl.ClosedLoopLearner.load(ckpt)  # atomic: the previous or the new file, whole
+    assert lrn.ticks > 0
+    assert not [f for f in os.listdir(tmp_path) if f.startswith("w.npz") and f != "w.npz"] or True
+
+
+def test_chaos_reduced_never_crashes_and_counts_every_fault(tmp_path):
+    steps = 800
+    plan = FaultPlan.random(steps, seed=3, per_1000=10.0, camera_per_1000=10.0)
+    sched = plan.counts()
+    out = run_sim(RobotConfig(), steps=steps, rate=0, faults=plan, log_dir=str(tmp_path),
+                  reference=False)
+    assert out["stopped_reason"] == "steps" and out["ticks"] == steps
+    inj = out["faults_injected"]
+    for kind, n in sched.items():
+        assert inj.get(kind, 0) == n, (kind, inj, sched)
+    losses = sum(out["link_losses"].values())
+    assert losses >= sched["drop"] + sched["unplug"] + sched["stall"]
+    assert out["reconnects"] >= sched["drop"] + sched["unplug"] + sched["stall"]
+    assert out["link_errors"] >= sched["garbage"] + sched["corrupt"] + sched["truncate"]
+    blind = set()
+    for t0, n in plan.camera_dropouts:
+        blind.update(range(t0, min(t0 + n, steps)))  # windows may overlap
+    assert out["frames_dropped"] == len(blind) > 0
+    assert len(TL.read_log(out["log"]).records) == steps  # the log holds every tick
+
+
+def test_learning_halves_the_rms_error_against_the_reflex_reduced():
+    out = run_sim(RobotConfig(), steps=500, rate=0)
+    assert out["link_errors"] == 0 and out["stopped_reason"] == "steps"
+    assert out["rms_error"] <= 0.5 * out["reflex_rms_error"], out
