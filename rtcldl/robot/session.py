@@ -37,9 +37,17 @@ def make_device(plant: Any, lockstep: bool, faults: Any = None, firmware: str | 
             raise
         if not os.path.isfile(firmware):
             raise SessionError(f"firmware ELF {firmware!r} does not exist")
-        kw: dict[str, Any] = {"lockstep": lockstep}
-        if faults is not None:
-            kw["faults"] = faults
+        import inspect
+
+        accepts = inspect.signature(EmulatedArduino).parameters
+        kw: dict[str, Any] = {}
+        for name, value, what in (("lockstep", lockstep, "real-time mode (--rate > 0)"),
+                                  ("faults", faults, "--faults")):
+            if name in accepts:
+                kw[name] = value
+            elif value not in (None, True):
+                raise SessionError(f"--firmware: this emulator has no {what}; the Python "
+                                   "model (without --firmware) has")
         return EmulatedArduino(firmware, plant, **kw)
     from rtcldl.robot.simdevice import SimulatedArduino
 
