@@ -182,9 +182,10 @@ def _spawn(tmp_path, extra=()):
     return proc, path, ckpt
 
 
-def test_sigterm_sends_stop_flushes_log_saves_checkpoint_exits_0(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_sigterm_sends_stop_flushes_log_saves_checkpoint_exits_0(tmp_path, sig):
     proc, path, ckpt = _spawn(tmp_path)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 0, err
     summary = json.loads(out)
@@ -204,7 +205,6 @@ def test_kill_9_leaves_a_readable_log_and_an_intact_checkpoint(tmp_path):
     assert np.array_equal(got.records["tick"], np.arange(len(got.records)))
     lrn = rtcldl.ClosedLoopLearner.load(ckpt)  # atomic: the previous or the new file, whole
     assert lrn.ticks > 0
-    assert not [f for f in os.listdir(tmp_path) if f.startswith("w.npz") and f != "w.npz"] or True
 
 
 def test_chaos_reduced_never_crashes_and_counts_every_fault(tmp_path):
@@ -232,3 +232,46 @@ def test_learning_halves_the_rms_error_against_the_reflex_reduced():
     out = run_sim(RobotConfig(), steps=500, rate=0)
     assert out["link_errors"] == 0 and out["stopped_reason"] == "steps"
     assert out["rms_error"] <= 0.5 * out["reflex_rms_error"], out
+
+
+def test_realtime_hygiene_reports_what_took_effect_and_restores():
+    import gc
+
+    from rtcldl.robot.realtime import enter_realtime
+
+    was = gc.isenabled()
+    report, restore = enter_realtime()
+    try:
+        assert set(report) == {"sched_fifo", "cpu_pinned", "gc"}
+        assert not gc.isenabled() and gc.get_freeze_count() > 0
+        assert all(isinstance(v, str) and v for v in report.values())
+    finally:
+        restore()
+    assert gc.isenabled() == was and gc.get_freeze_count() == 0
+
+
+def test_hardware_path_with_a_recorded_video_and_a_device_on_a_pty(tmp_path):
+    """run_hardware as on the Pi: a serial port (the simulated Arduino, real time) and a
+    video file as the camera, through the camera thread."""
+    import cv2
+
+    from rtcldl.robot.camera import VideoFileCamera
+    from rtcldl.robot.session import run_hardware
+
+    cfg = RobotConfig()
+    world = World(SimConfig(dt=cfg.dt, wheel_base=cfg.wheel_base), track="wavy")
+    plant = SimPlant(world, cfg)
+    cam = SyntheticCamera(plant)
+    cam.open()
+    path = str(tmp_path / "rec.avi")
+    wr = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 30, (640, 480))
+    for _ in range(10):
+        wr.write(cv2.cvtColor(cam.read(), cv2.COLOR_GRAY2BGR))
+    wr.release()
+    with SimulatedArduino(plant, lockstep=False) as dev:
+        out = run_hardware(cfg, dev.port, VideoFileCamera(path, loop=True), steps=30,
+                           log_dir=str(tmp_path / "log"), checkpoint=str(tmp_path / "w.npz"))
+    assert out["ticks"] == 30 and out["stopped_reason"] == "steps" and out["link_errors"] == 0
+    recs = TL.read_log(out["log"]).records
+    assert len(recs) == 30 and (recs["flags"] & TL.FLAG_SENT).sum() >= 25
+    assert replay(out["log"])["identical"]

@@ -127,6 +127,9 @@ class SyntheticCamera:
         Grey levels of bare ground and of the line.
     dropouts : list of (tick, n) or None
         Reads ``tick .. tick+n-1`` (counted from 0) return None (fault injection).
+    fps : float or None
+        Pace ``read`` like a real camera at this frame rate (for :class:`CameraThread`);
+        None renders on demand (lockstep).
 
     Notes
     -----
@@ -136,7 +139,8 @@ class SyntheticCamera:
 
     def __init__(self, plant: Any, width: int = 640, height: int = 480, mount_height: float = 10.0,
                  mount_ahead: float = 5.0, pitch_deg: float = 45.0, vfov_deg: float = 48.8,
-                 ground: int = 200, line: int = 40, dropouts: list[tuple[int, int]] | None = None):
+                 ground: int = 200, line: int = 40, dropouts: list[tuple[int, int]] | None = None,
+                 fps: float | None = None):
         if not pitch_deg > vfov_deg / 2:
             raise ValueError(f"pitch_deg ({pitch_deg}) must exceed half of vfov_deg ({vfov_deg}) "
                              "so that the whole image sees the ground")
@@ -146,6 +150,8 @@ class SyntheticCamera:
         self.width, self.height = int(width), int(height)
         self.ground, self.line = int(ground), int(line)
         self.reads = 0
+        self._period = None if fps is None else 1.0 / float(fps)
+        self._next = 0.0
         self._drop = set()
         for t, n in dropouts or []:
             self._drop.update(range(int(t), int(t) + int(n)))
@@ -184,6 +190,11 @@ class SyntheticCamera:
 
         if self._img is None:
             raise CameraError("camera is not open")
+        if self._period is not None:
+            now = time.monotonic()
+            if now < self._next:
+                time.sleep(self._next - now)
+            self._next = max(self._next + self._period, now)
         t = self.reads
         self.reads += 1
         if t in self._drop:

@@ -177,7 +177,7 @@ def run_sim(config: RobotConfig | None = None, *, steps: int = 3000, track: Any 
         plan = None if ref else faults
         device = make_device(plant, lockstep, plan, firmware, protocol)
         drop = plan.camera_dropouts if plan is not None else None
-        source = SyntheticCamera(plant, dropouts=drop)
+        source = SyntheticCamera(plant, dropouts=drop, fps=None if lockstep else cfg.rate_hz)
         cam = DirectCamera(source) if lockstep else CameraThread(source, max_age=2.5 * cfg.dt)
         learner = None if ref else _learner(cfg, checkpoint, resume)
         device.start()
