@@ -167,8 +167,10 @@ class SimulatedArduino:
     plant : SimPlant
         The body it drives and reads.
     lockstep : bool
-        True (``--rate 0``): the world advances once per ``MOTOR``, before the
-        answer.  False: the world advances every ``plant.dt`` on ``clock``.
+        True (``--rate 0``): the world advances once per ``MOTOR``; the answer
+        carries the counts read when the command arrived (before the step), so
+        the host's ``E`` is one tick old, as on the real robot.  False: the world
+        advances every ``plant.dt`` on ``clock``.
     faults : FaultPlan or None
         Faults to inject (by ``MOTOR`` count), see :mod:`rtcldl.robot.simfaults`.
     protocol : int
@@ -272,12 +274,12 @@ class SimulatedArduino:
         self._write(frame)
         self._last_sent = self.clock()
 
-    def _send_sensors(self) -> None:
+    def _send_sensors(self, counts: Any = None) -> None:
         st = self.status | (P.ST_LINKED if self.linked else 0)
         if self._rx_error_flag:
             st |= P.ST_RX_ERROR
             self._rx_error_flag = False
-        vals = self.plant.sensor_counts()[:self.n_report]
+        vals = (self.plant.sensor_counts() if counts is None else counts)[:self.n_report]
         self._send(P.sensors(self._next_seq(), self.ack, st, self.rx_errors, vals))
 
     def _stop_servos(self) -> None:
@@ -324,7 +326,13 @@ class SimulatedArduino:
             self.ack = f.seq
             self.motors += 1
             if self.lockstep:
+                # The answer carries what the sensors read when the command arrived; the
+                # robot then moves for dt (as the emulated firmware does: it cannot report
+                # a light level the robot has not reached yet).
+                before = self.plant.sensor_counts()
                 self.plant.advance()
+                self._send_sensors(before)
+                return
         elif f.type == P.STOP:
             self._stop_servos()
             self.status |= P.ST_HOST_STOP
