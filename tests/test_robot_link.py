@@ -1,10 +1,8 @@
 """The host link against the simulated Arduino over a real pty: handshake, safety, every link fault."""
 from __future__ import annotations
 
-import threading
 import time
 
-import numpy as np
 import pytest
 
 pytest.importorskip("serial")

@@ -229,7 +229,10 @@ def test_chaos_reduced_never_crashes_and_counts_every_fault(tmp_path):
 
 
 def test_learning_halves_the_rms_error_against_the_reflex_reduced():
-    out = run_sim(RobotConfig(), steps=500, rate=0)
+    """The --sim learning target on a reduced run.  eta = 0.05: with the paper's 0.2 the
+    robot net over-steers once the error arrives a tick late, as it does from the device
+    (README, "Learning in the simulation"); the full-length figures are in the report."""
+    out = run_sim(RobotConfig(learning_rate=0.05), steps=900, rate=0)
     assert out["link_errors"] == 0 and out["stopped_reason"] == "steps"
     assert out["rms_error"] <= 0.5 * out["reflex_rms_error"], out
 

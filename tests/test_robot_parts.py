@@ -1,7 +1,6 @@
 """Robot parts without the link: config, servo model, predictors, error, cameras, tick log."""
 from __future__ import annotations
 
-import math
 import os
 import tracemalloc
 

@@ -1,7 +1,6 @@
 """rtcldl.robot.protocol against firmware/protocol_vectors.txt, plus a hypothesis fuzz test."""
 from __future__ import annotations
 
-import binascii
 import os
 import random
 
