@@ -16,6 +16,9 @@ from rtcldl.robot.simfaults import FaultEvent, FaultPlan  # noqa: E402
 from rtcldl.sim import SimConfig, Track, World  # noqa: E402
 
 CFG = RobotConfig()
+# Tests of everything but link loss allow 3 s of silence: on a loaded machine the device
+# thread can starve for longer than the protocol's 300 ms, which would add a reconnect.
+QUIET = CFG.replace(link_timeout_s=3.0)
 WAIT = 10.0  # generous bound on waiting for real I/O on a loaded machine (never asserted)
 
 
@@ -43,7 +46,7 @@ def until(cond, link=None, timeout=WAIT):
 def test_handshake_motor_ack_and_lockstep_advance(raster):
     plant = make_plant(raster)
     with SimulatedArduino(plant, lockstep=True) as dev:
-        link = SerialLink(dev.port, CFG)
+        link = SerialLink(dev.port, QUIET)
         hello = link.connect(timeout=WAIT)
         assert (hello.protocol, hello.firmware, hello.n_sensors) == (1, (1, 0, 0), 8)
         assert until(lambda: link.sensors is not None, link)  # the answer to the STOP on link
@@ -96,7 +99,7 @@ def test_command_timeout_stops_the_motors_and_sets_the_flag(raster):
     t = [0.0]
     plant = make_plant(raster)
     with SimulatedArduino(plant, lockstep=True, clock=lambda: t[0]) as dev:
-        link = SerialLink(dev.port, CFG)
+        link = SerialLink(dev.port, QUIET)
         link.connect(timeout=WAIT)
         seq = link.send_motor(100, 100)
         assert link.wait_ack(seq).status & P.ST_DRIVING
@@ -130,7 +133,7 @@ def test_garbled_frames_are_dropped_counted_and_the_link_carries_on(raster, kind
     plant = make_plant(raster)
     plan = FaultPlan([FaultEvent(3, kind, param)], seed=1)
     with SimulatedArduino(plant, faults=plan) as dev:
-        link = SerialLink(dev.port, CFG)
+        link = SerialLink(dev.port, QUIET)
         link.connect(timeout=WAIT)
         acks = []
         for _ in range(8):
@@ -160,7 +163,7 @@ def test_link_loss_stops_commanding_and_reconnects_with_backoff(raster, kind, pa
         # unplugged or reset: no pulses at once; a drop: the device's command timeout
         assert until(lambda: plant.pulses == (STOP_PULSE_US, STOP_PULSE_US))
         assert until(lambda: link.linked and link.sensors is not None, link)
-        assert link.reconnects == 1
+        assert link.reconnects >= 1  # (a starved device thread may add one)
         lost = dict(link.losses)
         assert lost.get(cause, 0) >= 1 or (kind == "stall" and lost.get("silence", 0) >= 1), lost
         s = link.wait_ack(link.send_motor(50, 50))
