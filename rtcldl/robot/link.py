@@ -49,7 +49,9 @@ def open_serial(port: str) -> Any:
     """Open ``port`` with pyserial at 115200 8N1, non-blocking reads."""
     import serial
 
-    return serial.Serial(port, P.BAUDRATE, timeout=0, write_timeout=0.1)
+    # write_timeout=0: pyserial's timed write raises "Write timeout" whenever the call itself
+    # took longer than the timeout (a descheduled thread), even though every byte was written
+    return serial.Serial(port, P.BAUDRATE, timeout=0, write_timeout=0)
 
 
 class SerialLink:
@@ -86,6 +88,8 @@ class SerialLink:
         self.status_seen = 0
         self.reconnects = 0
         self.links = 0
+        self.tx_short = 0
+        self.last_loss = ""
         self.last_rx = 0.0
         self._backoff = self.config.backoff_min_s
         self._next_try = 0.0
@@ -106,7 +110,12 @@ class SerialLink:
     # ----------------------------------------------------------------- sending
     def _write(self, frame: bytes) -> bool:
         try:
-            self.ser.write(frame)
+            n = self.ser.write(frame)
+            if n is not None and n < len(frame):  # output buffer full: the device is not reading
+                m = self.ser.write(frame[n:])
+                if m is None or n + m < len(frame):
+                    self.tx_short += 1
+                    self.ser.write(b"\x00")  # end the partial frame; the device drops it
             return True
         except Exception as exc:  # noqa: BLE001 - pyserial raises SerialException/OSError/...
             self._lose("port_gone", exc)
@@ -134,6 +143,7 @@ class SerialLink:
     # ----------------------------------------------------------------- receive
     def _lose(self, cause: str, exc: Exception | None = None) -> None:
         self.losses[cause] += 1
+        self.last_loss = cause if exc is None else f"{cause}: {exc}"
         self._close_port()
         self.state = "lost"
         self._next_try = self.clock() + self._backoff

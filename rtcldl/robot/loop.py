@@ -269,6 +269,7 @@ class RobotLoop:
         link = self.link
         out.update({"link_errors": link.link_errors, "link_error_kinds": dict(link.errors),
                     "reconnects": link.reconnects, "link_losses": dict(link.losses),
+                    "link_last_loss": getattr(link, "last_loss", ""),
                     "device_errors": {str(k): v for k, v in link.device_errors.items()},
                     "device_rx_errors": link.sensors.rx_errors if link.sensors else 0,
                     "stopped_reason": self.stopped_reason, "diverged": self.diverged})
