@@ -278,3 +278,29 @@ def test_hardware_path_with_a_recorded_video_and_a_device_on_a_pty(tmp_path):
     recs = TL.read_log(out["log"]).records
     assert len(recs) == 30 and (recs["flags"] & TL.FLAG_SENT).sum() >= 25
     assert replay(out["log"])["identical"]
+
+
+def test_hardware_path_camera_that_stops_delivering_ends_in_a_safe_stop(tmp_path):
+    """A video without loop=True runs out of frames: the camera thread's newest frame goes
+    stale, the loop drives on the reflex, then stops safely after camera_stop_ticks."""
+    import cv2
+
+    from rtcldl.robot.camera import VideoFileCamera
+    from rtcldl.robot.session import run_hardware
+
+    cfg = RobotConfig(camera_stop_ticks=15)
+    world = World(SimConfig(dt=cfg.dt, wheel_base=cfg.wheel_base), track="wavy")
+    plant = SimPlant(world, cfg)
+    path = str(tmp_path / "short.avi")
+    wr = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"MJPG"), 30, (640, 480))
+    for _ in range(3):
+        wr.write(np.full((480, 640, 3), 200, dtype=np.uint8))
+    wr.release()
+    with SimulatedArduino(plant, lockstep=False) as dev:
+        out = run_hardware(cfg, dev.port, VideoFileCamera(path), steps=1000)
+    assert out["stopped_reason"] == "camera_lost"
+    assert out["frames_dropped"] >= 15 and out["ticks"] < 1000
+    deadline = time.monotonic() + 10
+    while plant.pulses != (STOP_PULSE_US, STOP_PULSE_US) and time.monotonic() < deadline:
+        time.sleep(0.005)
+    assert plant.pulses == (STOP_PULSE_US, STOP_PULSE_US)

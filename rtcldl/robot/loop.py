@@ -185,7 +185,8 @@ class RobotLoop:
         st.camera_s.append(cam_s)
         done -= cam_s  # the host's compute: without the time the source took to make the frame
         st.tick_s.append(done - now)
-        st.errors.append(e)
+        if flags & TL.FLAG_LINKED:  # E was measured (a tick with the link down has none)
+            st.errors.append(e)
         if done - now > cfg.dt and not self.lockstep:
             st.overruns += 1
         if rec is not None:
@@ -273,4 +274,8 @@ class RobotLoop:
                     "device_errors": {str(k): v for k, v in link.device_errors.items()},
                     "device_rx_errors": link.sensors.rx_errors if link.sensors else 0,
                     "stopped_reason": self.stopped_reason, "diverged": self.diverged})
+        cam_err = getattr(self.camera, "error", None)
+        if cam_err is not None:
+            out["camera_error"] = f"{cam_err.__class__.__name__}: {cam_err}"
         return out
+
