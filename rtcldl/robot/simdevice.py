@@ -21,7 +21,6 @@ import tty
 from collections import Counter
 from typing import Any, Callable
 
-import numpy as np
 
 from rtcldl.robot import protocol as P
 from rtcldl.robot.simfaults import FaultPlan
@@ -31,7 +30,6 @@ __all__ = ["SimPlant", "SimulatedArduino", "STOP_PULSE_US", "FIRMWARE_VERSION"]
 
 FIRMWARE_VERSION = (1, 0, 0)
 COMMAND_TIMEOUT_S = 0.2
-WATCHDOG_S = 0.25
 
 
 class SimulatedArduino:
@@ -66,7 +64,7 @@ class SimulatedArduino:
 
     def __init__(self, plant: SimPlant, *, lockstep: bool = True, faults: FaultPlan | None = None,
                  protocol: int = P.PROTOCOL_VERSION, clock: Callable[[], float] = time.monotonic,
-                 report_period_ms: int = 100, seed: int = 0):
+                 report_period_ms: int = 100):
         import tempfile
 
         self.plant = plant
@@ -77,7 +75,6 @@ class SimulatedArduino:
         self.report_period_ms = int(report_period_ms)
         self.injected: Counter[str] = Counter()
         self.motors = 0
-        self._rng = np.random.default_rng(seed)
         self._dir = tempfile.mkdtemp(prefix="rtcldl-sim-")
         self.port = os.path.join(self._dir, "tty")
         self._master = self._slave = -1

@@ -34,6 +34,7 @@ import numpy as np
 __all__ = ["FaultPlan", "FaultEvent", "DEVICE_FAULTS"]
 
 DEVICE_FAULTS = ("drop", "unplug", "stall", "garbage", "corrupt", "truncate")
+WATCHDOG_S = 0.25  # the firmware's AVR watchdog (PROTOCOL.md, "Safety")
 
 
 @dataclass(frozen=True)
@@ -130,7 +131,7 @@ class FaultPlan:
             return True
         if kind == "stall":
             time.sleep(p)  # the firmware's loop is stuck (the device thread, not the host)
-            if p > 0.25:
+            if p > WATCHDOG_S:
                 dev._decoder.reset()
                 dev._power_up(wdt=True)
                 return True
