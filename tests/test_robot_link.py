@@ -148,7 +148,8 @@ def test_garbled_frames_are_dropped_counted_and_the_link_carries_on(raster, kind
 
 
 @pytest.mark.parametrize("kind,param,cause", [("drop", 0.5, "silence"), ("unplug", 0.4, "port_gone"),
-                                              ("stall", 0.4, "device_reset")])
+                                              ("stall", 0.4, "device_reset"),
+                                              ("drop", 0.15, "no_ack")])
 def test_link_loss_stops_commanding_and_reconnects_with_backoff(raster, kind, param, cause):
     plant = make_plant(raster)
     plan = FaultPlan([FaultEvent(2, kind, param)])
@@ -165,7 +166,8 @@ def test_link_loss_stops_commanding_and_reconnects_with_backoff(raster, kind, pa
         assert until(lambda: link.linked and link.sensors is not None, link)
         assert link.reconnects >= 1  # (a starved device thread may add one)
         lost = dict(link.losses)
-        assert lost.get(cause, 0) >= 1 or (kind == "stall" and lost.get("silence", 0) >= 1), lost
+        # a drop shorter than the silence timeout: reports resume, but the command was lost
+        assert lost.get(cause, 0) >= 1 or (kind in ("stall", "drop") and lost.get("silence", 0) >= 1), lost
         s = link.wait_ack(link.send_motor(50, 50))
         assert s is not None and s.status & P.ST_DRIVING
         if kind == "stall":

@@ -5,9 +5,11 @@
 and moves between three states:
 
 * ``"linked"``: ``HELLO`` received with the right protocol version; ``MOTOR``
-  and ``STOP`` may be sent.  No frame for ``link_timeout_s`` (300 ms), the port
-  failing (unplugged), an unsolicited ``HELLO`` or ``ERROR NOT_LINKED`` (the
-  device was reset) -> ``"lost"`` or ``"handshake"``, counted by cause in
+  and ``STOP`` may be sent.  No frame for ``link_timeout_s`` (300 ms; cause
+  ``silence``), no acknowledgement of a command for as long although reports
+  keep coming (``no_ack``: the device no longer hears the host), the port
+  failing (``port_gone``), an unsolicited ``HELLO`` or ``ERROR NOT_LINKED``
+  (``device_reset``) -> ``"lost"`` or ``"handshake"``, counted by cause in
   ``losses``.
 * ``"lost"``: port closed; it is re-opened after a back-off of 0.1 s doubling
   to 2 s.  No command is sent (the firmware's command timeout has stopped the
@@ -21,6 +23,7 @@ counted by :class:`ProtocolError` kind in ``errors``.
 """
 from __future__ import annotations
 
+import collections
 import select
 import time
 from collections import Counter
@@ -90,6 +93,10 @@ class SerialLink:
         self.links = 0
         self.tx_short = 0
         self.last_loss = ""
+        # commands not yet acknowledged: a device that still reports but no longer hears us
+        # (its ack stops following our commands) is as lost as a silent one
+        self._first_unacked: float | None = None
+        self._recent: collections.deque[int] = collections.deque(maxlen=16)
         self.last_rx = 0.0
         self._backoff = self.config.backoff_min_s
         self._next_try = 0.0
@@ -126,19 +133,25 @@ class SerialLink:
         self.seq = (self.seq + 1) & 0xFF
         return s
 
+    def _sent(self, seq: int) -> int:
+        if self._first_unacked is None:
+            self._first_unacked = self.clock()
+        self._recent.append(seq)
+        return seq
+
     def send_motor(self, left_us: int, right_us: int) -> int | None:
         """Send ``MOTOR`` (offsets in us, + = forward); its seq, or None when not linked."""
         if not self.linked:
             return None
         s = self._next_seq()
-        return s if self._write(P.motor(s, left_us, right_us)) else None
+        return self._sent(s) if self._write(P.motor(s, left_us, right_us)) else None
 
     def send_stop(self) -> int | None:
         """Send ``STOP``; its seq, or None when not linked."""
         if not self.linked:
             return None
         s = self._next_seq()
-        return s if self._write(P.stop(s)) else None
+        return self._sent(s) if self._write(P.stop(s)) else None
 
     # ----------------------------------------------------------------- receive
     def _lose(self, cause: str, exc: Exception | None = None) -> None:
@@ -159,6 +172,8 @@ class SerialLink:
         self._decoder.reset()
 
     def _start_handshake(self, now: float) -> None:
+        self._first_unacked = None
+        self._recent.clear()
         self.state = "handshake"
         self._hs_start = now
         self._next_hello = now
@@ -190,6 +205,9 @@ class SerialLink:
                 self._start_handshake(now)
         elif isinstance(msg, P.Sensors):
             if self.state == "linked":
+                if msg.ack in self._recent:
+                    self._first_unacked = None
+                    self._recent.clear()
                 self.sensors = msg
                 self.sensor_reports += 1
                 self.status_seen |= msg.status
@@ -233,8 +251,12 @@ class SerialLink:
                 if self._write((b"\x00" if now == self._hs_start else b"") + P.hello_req(0)):
                     self._next_hello = now + self.config.hello_interval_s
                     self.last_rx = now
-        elif self.state == "linked" and now - self.last_rx > self.config.link_timeout_s:
-            self._lose("silence")
+        elif self.state == "linked":
+            if now - self.last_rx > self.config.link_timeout_s:
+                self._lose("silence")
+            elif self._first_unacked is not None and \
+                    now - self._first_unacked > self.config.link_timeout_s:
+                self._lose("no_ack")
 
     def _lose_again(self) -> None:
         self._next_try = self.clock() + self._backoff

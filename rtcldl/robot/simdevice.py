@@ -21,7 +21,6 @@ import tty
 from collections import Counter
 from typing import Any, Callable
 
-
 from rtcldl.robot import protocol as P
 from rtcldl.robot.simfaults import FaultPlan
 from rtcldl.robot.simplant import STOP_PULSE_US, SimPlant
