@@ -5,9 +5,12 @@ the learner step.  The frames are real renders of the simulated track (what
 ``SyntheticCamera`` gives), as BGR (what a camera delivers) and as grey.  Each
 figure is the median over ``--repeats`` repeats of ``--ticks`` ticks; the parts
 are timed in the same run, and a plain-NumPy predictor (block means by
-reshape) is timed beside ``FramePredictors`` as a peer.
+reshape) is timed beside ``FramePredictors`` as a peer.  OpenCV runs with one
+thread, as the robot loop sets it (``--opencv-threads`` to compare: on this
+shared 2-core machine OpenCV's thread pool waits for descheduled workers and
+costs milliseconds per call).
 
-    python bench/robot_tick.py [--repeats 21] [--ticks 200] [--json]
+    python bench/robot_tick.py [--repeats 21] [--ticks 200] [--opencv-threads 1] [--json]
 """
 from __future__ import annotations
 
@@ -57,7 +60,11 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=21)
     ap.add_argument("--ticks", type=int, default=200)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--opencv-threads", type=int, default=1,
+                    help="cv2.setNumThreads (default 1, as the robot loop; 0 = OpenCV's default)")
     args = ap.parse_args()
+    if args.opencv_threads > 0:
+        cv2.setNumThreads(args.opencv_threads)
 
     cfg = RobotConfig()
     grey = _frames(16)
@@ -103,7 +110,7 @@ def main() -> None:
            "predictors_speedup_over_numpy":
                med["peer: NumPy block-mean predictors from grey"] /
                (med["tick from grey (predictors + learner.step)"] - med["learner.step (robot net)"]),
-           "repeats": args.repeats, "ticks": args.ticks}
+           "repeats": args.repeats, "ticks": args.ticks, "opencv_threads": cv2.getNumThreads()}
     if args.json:
         print(json.dumps(res, indent=2))
         return

@@ -61,7 +61,11 @@ def test_predictors_match_naive_twin_and_mirror():
     cfg = RobotConfig()
     fp = FramePredictors(cfg)
     frame = np.random.default_rng(1).integers(0, 256, (480, 640), dtype=np.uint8)
-    np.testing.assert_allclose(fp(frame), _naive_predictors(frame, fp), atol=1e-6)
+    # 8-bit path: each cell mean rounded to a grey level, so P within 1/255 of the exact value
+    np.testing.assert_allclose(fp(frame), _naive_predictors(frame, fp), atol=1.0 / 255 + 1e-9)
+    exact = FramePredictors(cfg, precise=True)
+    np.testing.assert_allclose(exact(frame), _naive_predictors(frame, fp), atol=1e-6)
+    assert np.abs(fp(frame) - exact(frame)).max() > 0  # the two paths really differ
     np.testing.assert_allclose(fp(np.dstack([frame] * 3)), fp(frame).copy(), atol=1e-12)
     # a mirror-symmetric frame gives zero; swapping it left-right flips every sign
     c0, _, c1, _ = fp.region
@@ -76,8 +80,9 @@ def test_predictors_match_naive_twin_and_mirror():
         fp(frame[:100])
 
 
-def test_predictors_allocate_nothing_per_tick():
-    fp = FramePredictors(RobotConfig())
+@pytest.mark.parametrize("precise", [False, True])
+def test_predictors_allocate_nothing_per_tick(precise):
+    fp = FramePredictors(RobotConfig(), precise=precise)
     frames = [np.random.default_rng(i).integers(0, 256, (480, 640, 3), dtype=np.uint8) for i in range(2)]
     for f in frames:
         fp(f)

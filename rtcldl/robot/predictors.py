@@ -33,6 +33,10 @@ class FramePredictors:
     white, black : array (2, rows, cols) or None
         Optional per-cell grey levels of bare ground and of the line (left half
         first); None maps grey ``g`` to darkness ``1 - g/255``.
+    precise : bool
+        False (default): ``INTER_AREA`` on the 8-bit frame, so each cell mean is
+        rounded to a whole grey level (an error of at most 0.5/255 in darkness);
+        about three times faster.  True: on a float32 copy (exact means).
 
     Notes
     -----
@@ -40,7 +44,7 @@ class FramePredictors:
     """
 
     def __init__(self, config: RobotConfig, frame_shape: tuple[int, int] = (480, 640),
-                 white: Any = None, black: Any = None):
+                 white: Any = None, black: Any = None, precise: bool = False):
         import cv2
 
         self._cv2 = cv2
@@ -68,6 +72,8 @@ class FramePredictors:
         self._roi32 = np.empty((r1 - r0, 2 * (mid - c0)), dtype=np.float32)
         self._cells = np.empty((2, self.rows, self.cols), dtype=np.float64)
         self._cellf = np.empty((self.rows, self.cols), dtype=np.float32)
+        self._cell8 = np.empty((self.rows, self.cols), dtype=np.uint8)
+        self.precise = bool(precise)
         self._dark = np.empty((2, self.rows, self.cols), dtype=np.float64)
         self._out = np.empty(self.rows * self.cols, dtype=np.float64)
         self._out2 = self._out.reshape(self.rows, self.cols)
@@ -103,6 +109,12 @@ class FramePredictors:
             cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY, dst=self._grey)
             frame = self._grey
         r0, r1 = self._r
+        if not self.precise:
+            for k, (a, b) in enumerate(self._halves):
+                cv2.resize(frame[r0:r1, a:b], (self.cols, self.rows), dst=self._cell8,
+                           interpolation=cv2.INTER_AREA)
+                self._cells[k] = self._cell8
+            return self._cells
         c0, c1 = self._halves[0][0], self._halves[1][1]
         # float32 keeps the fractions of the block means (cv2.resize keeps the source type)
         np.copyto(self._roi32, frame[r0:r1, c0:c1], casting="unsafe")

@@ -110,7 +110,13 @@ def _run(cfg: RobotConfig, port: str, camera: Any, lockstep: bool, *, steps: int
     from rtcldl.robot.predictors import FramePredictors, LightSensorError
     from rtcldl.robot.realtime import enter_realtime, warm_kernels
 
+    import cv2
+
     warm_kernels(cfg)
+    # One OpenCV thread: the pool's hand-offs wait for descheduled workers (measured: a
+    # 0.5 ms preprocessing step took 2-3 ms on this loaded 2-core machine with the pool)
+    cv_threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
     predictors = FramePredictors(cfg)
     error = LightSensorError(cfg, online=online_calibration)
     link = SerialLink(port, cfg)
@@ -144,6 +150,7 @@ def _run(cfg: RobotConfig, port: str, camera: Any, lockstep: bool, *, steps: int
             report["realtime"]["kernels_warmed"] = True
         summary = loop.run(steps)
     finally:
+        cv2.setNumThreads(cv_threads)
         if restore is not None:
             restore()
         camera.close()
