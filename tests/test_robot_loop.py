@@ -304,3 +304,14 @@ def test_hardware_path_camera_that_stops_delivering_ends_in_a_safe_stop(tmp_path
     while plant.pulses != (STOP_PULSE_US, STOP_PULSE_US) and time.monotonic() < deadline:
         time.sleep(0.005)
     assert plant.pulses == (STOP_PULSE_US, STOP_PULSE_US)
+
+
+def test_startup_calibration_spins_once_and_takes_each_sensors_range():
+    out = run_sim(RobotConfig(), steps=20, rate=0, reference=False, calibrate=True)
+    cal = out["calibration"]
+    # one turn at v0/2 per wheel: 2 pi / (2 * 5 cm/s / 10 cm) / (1/30 s) ticks
+    assert cal["calibration_ticks"] == int(np.ceil(2 * np.pi / (1.0 / 30)))
+    white, black = np.array(cal["white"]), np.array(cal["black"])
+    assert np.all(np.abs(white - 800) < 12)  # bare ground, +/- sensor noise
+    assert np.all(black < 500)  # every sensor crossed the line on the spot turn
+    assert out["ticks"] == 20 and out["stopped_reason"] == "steps"
