@@ -154,6 +154,14 @@ def test_sim_json_log_replay_checkpoint_and_resume(tmp_path, capsys):
     assert main(["robot", "--replay", os.path.join(log, "run-0002.rlog")]) == 3
 
 
+def test_cli_refuses_bad_options_with_a_message(capsys, tmp_path):
+    assert main(["robot"]) == 2 and "--port" in capsys.readouterr().err
+    assert main(["robot", "--sim", "--resume"]) == 2
+    assert main(["robot", "--sim", "--rate", "0", "--steps", "5", "--track", str(tmp_path / "no.csv")]) == 1
+    assert "neither a built-in track" in capsys.readouterr().err
+    assert main(["robot", "--replay", str(tmp_path / "none.rlog")]) == 1
+
+
 def test_firmware_option_without_the_emulator_module(capsys, tmp_path):
     import importlib.util
 

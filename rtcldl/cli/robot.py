@@ -117,6 +117,7 @@ def run_command(args: argparse.Namespace) -> int:
     from rtcldl.robot.link import ConnectError, VersionMismatch
     from rtcldl.robot.predictors import CalibrationError
     from rtcldl.robot.session import SessionError, run_sim, run_hardware
+    from rtcldl.sim import TrackError
 
     cfg = _config(args)
     loops: list[Any] = []
@@ -151,7 +152,8 @@ def run_command(args: argparse.Namespace) -> int:
                                    checkpoint=args.checkpoint, resume=args.resume,
                                    reflex_only=args.reflex_only, realtime=args.realtime,
                                    calibrate=args.calibrate, on_loop=loops.append)
-    except (VersionMismatch, ConnectError, CameraError, SessionError, CalibrationError) as exc:
+    except (VersionMismatch, ConnectError, CameraError, SessionError, CalibrationError,
+            TrackError) as exc:
         print(f"rtcldl robot: {exc}", file=sys.stderr)
         return 1
     except OSError as exc:
