@@ -1,0 +1,573 @@
+/*
+ * harness.c - run the real firmware ELF in simavr (libsimavr 1.6) and connect it to Python.
+ *
+ *   simharness [--lockstep WINDOW_US] [--pace FACTOR] [--mcu NAME] [--freq HZ] FIRMWARE.elf
+ *
+ * UART0 is bridged to a pty (simavr's uart_pty part); the pty's slave path is printed at start.
+ * Host bytes go into the AVR one per UART byte time (10 bits at the firmware's baud rate), as
+ * on a wire. The servo pulses on D9 (PB1, left) and D10 (PB2, right) are timed from the pin
+ * edges with avr->cycle (one cycle = 62.5 ns at 16 MHz). ADC inputs are set from stdin.
+ *
+ * Time modes
+ *   free (default): the AVR runs continuously, paced to FACTOR x real time (--pace; 0 = as
+ *     fast as it goes). Host bytes are fed as they arrive.
+ *   lockstep (--lockstep W): emulated time moves only while host bytes are being fed, and for
+ *     W us after each host frame's delimiter (the "window"). The firmware's output during a
+ *     window is held back; at the window's end the harness prints @tick (with the pulses
+ *     measured so far) and waits for "go", then releases the output. Emulated time is thus a
+ *     function of the host's byte stream alone, whatever the wall clock does.
+ *
+ * stdin: one command a line
+ *   start              release the MCU (it is held in reset until then)
+ *   adc V0 [V1 .. V7]  raw ADC counts 0..1023 for A0.. (converted to millivolts for simavr)
+ *   go                 (lockstep) continue after @tick
+ *   until CYCLE        (free) print "@at CYCLE" once emulated time reaches CYCLE
+ *   time               print "@time CYCLE BOOTS"
+ *   pulses N           the last N pulses of each servo pin: "@pulse PIN START WIDTH" lines, "@end"
+ *   reset              reset the MCU (as the Nano's DTR auto-reset does); "@reset CYCLE"
+ *   quit               stop; "@bye"   (stdin EOF and SIGTERM also stop)
+ * stdout: only lines starting with '@' are the harness's (simavr prints its own noise)
+ *   @pty PATH          the pty slave to open (printed once, first)
+ *   @ready FREQ MODE   loaded; MODE is free or lockstep
+ *   @rx CYCLE RESULT TYPE SEQ LEN    a host frame delimiter was fed to the AVR; RESULT is the
+ *                      receiver's verdict (frame, empty, overflow, cobs, short, crc), TYPE/SEQ
+ *                      are -1 unless RESULT is frame
+ *   @tick CYCLE RESULT TYPE SEQ LSTART LWIDTH RSTART RWIDTH   (lockstep) a window ended; the
+ *                      frame that opened it, and the last complete pulse of each pin (cycles;
+ *                      -1 if none yet). The first window (RESULT boot) follows "start".
+ *   @error TEXT, @crash CYCLE PC, @dropped N (output bytes lost because nobody read the pty)
+ * All times are in AVR cycles since the last load (reset does not rewind the clock).
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <fcntl.h>
+#include <pthread.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/select.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <avr_adc.h>
+#include <avr_ioport.h>
+#include <avr_uart.h>
+#include <sim_avr.h>
+#include <sim_elf.h>
+#include <sim_time.h>
+#include <parts/uart_pty.h>
+
+#include "proto.h"
+
+DEFINE_FIFO(uint8_t, uart_pty_fifo);   /* the accessors of the fifo type uart_pty.h declares */
+
+/* ---- state ---- */
+static avr_t *avr;
+static uart_pty_t pty;
+static volatile sig_atomic_t stop_requested;
+static int quitting;
+
+enum { MODE_FREE, MODE_LOCKSTEP };
+enum { LS_IDLE, LS_WINDOW, LS_WAIT_GO };
+static int mode = MODE_FREE;
+static int ls_state = LS_IDLE;
+static int started;
+static double pace = 1.0;
+static avr_cycle_count_t window_cycles;
+static avr_cycle_count_t window_end;
+
+/* host -> AVR gate */
+#define GATE_SIZE 8192
+static uint8_t gate[GATE_SIZE];
+static unsigned gate_head, gate_tail;
+static avr_cycle_count_t next_feed;
+static int feed_armed;
+static avr_irq_t *uart_in;
+static proto_rx sniff;
+static uint8_t sniff_len;
+static const char *win_result = "boot";
+static int win_type = -1, win_seq = -1;
+
+/* AVR -> host: held during lockstep windows, released into uart_pty's fifo when it has room */
+#define OUT_SIZE 16384
+static uint8_t outq[OUT_SIZE];
+static unsigned out_head, out_tail;
+static unsigned long out_dropped, out_dropped_reported;
+
+/* servo pulses */
+#define PULSE_RING 256
+typedef struct {
+    avr_cycle_count_t start[PULSE_RING], width[PULSE_RING];
+    unsigned n;            /* total pulses seen */
+    int level;
+    avr_cycle_count_t rise;
+} pin_log;
+static pin_log pins[2];   /* 0: PB1 = D9 left, 1: PB2 = D10 right */
+
+/* misc */
+static avr_cycle_count_t until_cycle;
+static int until_armed;
+static unsigned long boots;
+static struct timespec wall0;
+static avr_cycle_count_t pace_cycle0;
+
+static void out(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+static void out(const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    fputc('@', stdout);
+    vfprintf(stdout, fmt, ap);
+    fputc('\n', stdout);
+    fflush(stdout);
+    va_end(ap);
+}
+
+static const char *rx_name(proto_rx_result r)
+{
+    switch (r) {
+    case RX_FRAME: return "frame";
+    case RX_ERR_OVERFLOW: return "overflow";
+    case RX_ERR_COBS: return "cobs";
+    case RX_ERR_SHORT: return "short";
+    case RX_ERR_CRC: return "crc";
+    default: return "empty";
+    }
+}
+
+/* ---- UART byte time from the firmware's own UBRR0/U2X0 (the pty has no baud rate) ---- */
+static avr_cycle_count_t byte_cycles(void)
+{
+    unsigned ubrr = avr->data[0xC4] | ((avr->data[0xC5] & 0x0F) << 8);   /* UBRR0L, UBRR0H */
+    int u2x = (avr->data[0xC0] >> 1) & 1;                                /* UCSR0A.U2X0 */
+    avr_cycle_count_t per_bit = (avr_cycle_count_t)(ubrr + 1) * (u2x ? 8 : 16);
+    return 10 * per_bit;   /* start, 8 data, stop */
+}
+
+/* ---- host -> AVR ---- */
+static unsigned gate_count(void) { return gate_head - gate_tail; }
+
+static void pump_pty(void)
+{
+    /* this thread is the only reader of uart_pty's input fifo: its own flush path is never
+     * connected (we do not call uart_pty_connect), so bytes enter the AVR only through the gate */
+    while (!uart_pty_fifo_isempty(&pty.pty.out) && gate_count() < GATE_SIZE)
+        gate[gate_head++ % GATE_SIZE] = uart_pty_fifo_read(&pty.pty.out);
+}
+
+static int feed_allowed(void)
+{
+    return started && (mode == MODE_FREE || ls_state == LS_IDLE);
+}
+
+/* ---- timers that stop a sleeping CPU at the instants we care about ---- */
+static avr_cycle_count_t wake_cb(avr_t *a, avr_cycle_count_t when, void *param)
+{
+    (void)a;
+    (void)when;
+    (void)param;
+    return 0;
+}
+
+static void frame_done(avr_cycle_count_t when, proto_rx_result r)
+{
+    int type = -1, seq = -1;
+    if (r == RX_FRAME) {
+        type = sniff.body[0];
+        seq = sniff.body[1];
+    }
+    out("rx %llu %s %d %d %u", (unsigned long long)when, rx_name(r), type, seq, sniff_len);
+    sniff_len = 0;
+    if (mode == MODE_LOCKSTEP) {
+        win_result = rx_name(r);
+        win_type = type;
+        win_seq = seq;
+        window_end = when + window_cycles;
+        ls_state = LS_WINDOW;
+        avr_cycle_timer_register(avr, window_cycles, wake_cb, (void *)1);
+    }
+}
+
+static avr_cycle_count_t feed_cb(avr_t *a, avr_cycle_count_t when, void *param)
+{
+    (void)a;
+    (void)param;
+    if (!feed_allowed() || gate_count() == 0) {
+        feed_armed = 0;
+        return 0;
+    }
+    uint8_t b = gate[gate_tail++ % GATE_SIZE];
+    avr_raise_irq(uart_in, b);
+    next_feed = when + byte_cycles();
+    proto_rx_result r = proto_rx_feed(&sniff, b);
+    if (b != 0) {
+        if (sniff_len < 255)
+            sniff_len++;
+    } else {
+        frame_done(when, r);
+    }
+    if (feed_allowed() && gate_count() > 0)
+        return next_feed;
+    feed_armed = 0;
+    return 0;
+}
+
+static void arm_feed(void)
+{
+    if (feed_armed || !feed_allowed() || gate_count() == 0)
+        return;
+    avr_cycle_count_t delay = next_feed > avr->cycle ? next_feed - avr->cycle : 1;
+    avr_cycle_timer_register(avr, delay, feed_cb, NULL);
+    feed_armed = 1;
+}
+
+/* ---- AVR -> host ---- */
+static void uart_out_hook(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    (void)param;
+    if (out_head - out_tail >= OUT_SIZE) {
+        out_tail++;          /* nobody reads the pty: lose the oldest byte, and say so */
+        out_dropped++;
+    }
+    outq[out_head++ % OUT_SIZE] = (uint8_t)value;
+}
+
+static void release_output(void)
+{
+    if (mode == MODE_LOCKSTEP && ls_state != LS_IDLE)
+        return;
+    while (out_tail != out_head && !uart_pty_fifo_isfull(&pty.pty.in))
+        uart_pty_fifo_write(&pty.pty.in, outq[out_tail++ % OUT_SIZE]);
+    if (out_dropped != out_dropped_reported) {
+        out_dropped_reported = out_dropped;
+        out("dropped %lu", out_dropped);
+    }
+}
+
+/* ---- servo pins ---- */
+static void pin_hook(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    pin_log *p = &pins[(intptr_t)param];
+    int level = value ? 1 : 0;
+    if (level == p->level)
+        return;
+    p->level = level;
+    if (level) {
+        p->rise = avr->cycle;
+    } else if (p->rise) {
+        unsigned i = p->n++ % PULSE_RING;
+        p->start[i] = p->rise;
+        p->width[i] = avr->cycle - p->rise;
+    }
+}
+
+static void last_pulse(int pin, long long *start, long long *width)
+{
+    pin_log *p = &pins[pin];
+    if (!p->n) {
+        *start = *width = -1;
+        return;
+    }
+    unsigned i = (p->n - 1) % PULSE_RING;
+    *start = (long long)p->start[i];
+    *width = (long long)p->width[i];
+}
+
+/* ---- ADC ---- */
+static void set_adc(int ch, long counts)
+{
+    if (counts < 0) counts = 0;
+    if (counts > 1023) counts = 1023;
+    /* simavr 1.6 converts with mV * 1023 / Vref, truncating: round the millivolts up */
+    uint32_t mv = (uint32_t)((counts * (long)avr->aref + 1022) / 1023);
+    avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + ch), mv);
+}
+
+static void no_sleep(avr_t *a, avr_cycle_count_t how_long)
+{
+    (void)a;
+    (void)how_long;   /* free-run through sleep; pacing is done in the main loop */
+}
+
+/* ---- commands ---- */
+static void start_window(const char *why)
+{
+    win_result = why;
+    win_type = win_seq = -1;
+    window_end = avr->cycle + window_cycles;
+    ls_state = LS_WINDOW;
+    avr_cycle_timer_register(avr, window_cycles, wake_cb, (void *)1);
+}
+
+static void command(char *line)
+{
+    char *cmd = strtok(line, " \t\r\n");
+    if (!cmd)
+        return;
+    if (!strcmp(cmd, "start")) {
+        if (started) {
+            out("error already started");
+            return;
+        }
+        started = 1;
+        clock_gettime(CLOCK_MONOTONIC, &wall0);
+        pace_cycle0 = avr->cycle;
+        if (mode == MODE_LOCKSTEP)
+            start_window("boot");
+        out("started %llu", (unsigned long long)avr->cycle);
+    } else if (!strcmp(cmd, "adc")) {
+        int ch = 0;
+        char *tok;
+        while ((tok = strtok(NULL, " \t\r\n")) && ch < 8)
+            set_adc(ch++, strtol(tok, NULL, 10));
+        if (ch == 0)
+            out("error adc needs 1..8 values");
+    } else if (!strcmp(cmd, "go")) {
+        if (mode != MODE_LOCKSTEP || ls_state != LS_WAIT_GO) {
+            out("error go outside a lockstep tick");
+            return;
+        }
+        ls_state = LS_IDLE;
+        release_output();
+    } else if (!strcmp(cmd, "until")) {
+        char *tok = strtok(NULL, " \t\r\n");
+        if (!tok || mode != MODE_FREE) {
+            out("error until CYCLE (free mode only)");
+            return;
+        }
+        until_cycle = strtoull(tok, NULL, 10);
+        until_armed = 1;
+        if (until_cycle > avr->cycle)
+            avr_cycle_timer_register(avr, until_cycle - avr->cycle, wake_cb, (void *)2);
+    } else if (!strcmp(cmd, "time")) {
+        out("time %llu %lu", (unsigned long long)avr->cycle, boots);
+    } else if (!strcmp(cmd, "pulses")) {
+        char *tok = strtok(NULL, " \t\r\n");
+        unsigned n = tok ? (unsigned)strtoul(tok, NULL, 10) : 8;
+        for (int pin = 0; pin < 2; pin++) {
+            pin_log *p = &pins[pin];
+            unsigned k = n < p->n ? n : p->n;
+            if (k > PULSE_RING) k = PULSE_RING;
+            for (unsigned j = p->n - k; j < p->n; j++)
+                out("pulse %d %llu %llu", pin, (unsigned long long)p->start[j % PULSE_RING],
+                    (unsigned long long)p->width[j % PULSE_RING]);
+        }
+        out("end");
+    } else if (!strcmp(cmd, "reset")) {
+        avr_reset(avr);
+        out("reset %llu", (unsigned long long)avr->cycle);
+    } else if (!strcmp(cmd, "quit")) {
+        quitting = 1;
+    } else {
+        out("error unknown command %s", cmd);
+    }
+}
+
+static char linebuf[4096];
+static size_t line_len;
+
+static void read_stdin(int timeout_us)
+{
+    fd_set rs;
+    FD_ZERO(&rs);
+    FD_SET(0, &rs);
+    struct timeval tv = {0, timeout_us};
+    if (select(1, &rs, NULL, NULL, &tv) <= 0)
+        return;
+    ssize_t n = read(0, linebuf + line_len, sizeof linebuf - 1 - line_len);
+    if (n <= 0) {
+        quitting = 1;   /* EOF: the parent is gone */
+        return;
+    }
+    line_len += (size_t)n;
+    char *nl;
+    while ((nl = memchr(linebuf, '\n', line_len))) {
+        *nl = 0;
+        command(linebuf);
+        size_t used = (size_t)(nl + 1 - linebuf);
+        memmove(linebuf, nl + 1, line_len - used);
+        line_len -= used;
+        if (quitting)
+            return;
+    }
+    if (line_len == sizeof linebuf - 1)
+        line_len = 0;   /* an absurd line: drop it */
+}
+
+/* ---- run loop ---- */
+static int may_run(void)
+{
+    if (!started)
+        return 0;
+    if (mode == MODE_FREE)
+        return 1;
+    if (ls_state == LS_WINDOW)
+        return 1;
+    return ls_state == LS_IDLE && feed_armed;
+}
+
+static void pace_wait(void)
+{
+    if (mode != MODE_FREE || pace <= 0)
+        return;
+    struct timespec now;
+    clock_gettime(CLOCK_MONOTONIC, &now);
+    double wall = (double)(now.tv_sec - wall0.tv_sec) + 1e-9 * (double)(now.tv_nsec - wall0.tv_nsec);
+    double emu = (double)(avr->cycle - pace_cycle0) / avr->frequency / pace;
+    if (emu > wall + 0.0002)
+        usleep((useconds_t)((emu - wall) * 1e6));
+}
+
+static void on_signal(int sig)
+{
+    (void)sig;
+    stop_requested = 1;
+}
+
+int main(int argc, char **argv)
+{
+    const char *mcu = "atmega328p", *path = NULL;
+    uint32_t freq = 16000000;
+    double window_us = 0;
+    for (int i = 1; i < argc; i++) {
+        if (!strcmp(argv[i], "--lockstep") && i + 1 < argc) {
+            mode = MODE_LOCKSTEP;
+            window_us = atof(argv[++i]);
+        } else if (!strcmp(argv[i], "--pace") && i + 1 < argc) {
+            pace = atof(argv[++i]);
+        } else if (!strcmp(argv[i], "--mcu") && i + 1 < argc) {
+            mcu = argv[++i];
+        } else if (!strcmp(argv[i], "--freq") && i + 1 < argc) {
+            freq = (uint32_t)strtoul(argv[++i], NULL, 10);
+        } else if (argv[i][0] != '-' && !path) {
+            path = argv[i];
+        } else {
+            fprintf(stderr, "usage: %s [--lockstep WINDOW_US] [--pace FACTOR] [--mcu NAME] "
+                            "[--freq HZ] FIRMWARE.elf\n", argv[0]);
+            return 2;
+        }
+    }
+    if (!path) {
+        fprintf(stderr, "simharness: no firmware given\n");
+        return 2;
+    }
+    if (mode == MODE_LOCKSTEP && window_us < 1000) {
+        fprintf(stderr, "simharness: --lockstep window must be at least 1000 us\n");
+        return 2;
+    }
+    setvbuf(stdout, NULL, _IOLBF, 0);
+
+    elf_firmware_t fw;
+    memset(&fw, 0, sizeof fw);
+    if (elf_read_firmware(path, &fw) != 0) {
+        out("error cannot read %s", path);
+        return 1;
+    }
+    avr = avr_make_mcu_by_name(mcu);
+    if (!avr) {
+        out("error unknown mcu %s", mcu);
+        return 1;
+    }
+    avr_init(avr);
+    avr_load_firmware(avr, &fw);
+    /* an ELF without simavr's .mmcu section names no clock or voltages */
+    avr->frequency = fw.frequency ? fw.frequency : freq;
+    avr->vcc = fw.vcc ? fw.vcc : 5000;
+    avr->avcc = fw.avcc ? fw.avcc : 5000;
+    avr->aref = fw.aref ? fw.aref : 5000;
+    avr->log = LOG_ERROR;
+    avr->sleep = no_sleep;
+    window_cycles = (avr_cycle_count_t)(window_us * 1e-6 * avr->frequency);
+
+    /* the pty thread inherits a blocked signal mask, so SIGINT/SIGTERM reach only us */
+    sigset_t all, old;
+    sigfillset(&all);
+    pthread_sigmask(SIG_BLOCK, &all, &old);
+    uart_pty_init(avr, &pty);
+    pthread_sigmask(SIG_SETMASK, &old, NULL);
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal;
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+    signal(SIGPIPE, SIG_IGN);
+    if (!pty.pty.s) {
+        out("error no pty");
+        return 1;
+    }
+
+    /* our own connection instead of uart_pty_connect: output to the hold queue, input via the gate */
+    uint32_t flags = 0;
+    avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+    flags &= ~AVR_UART_FLAG_STDIO;
+    avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
+                            uart_out_hook, NULL);
+    uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 1), pin_hook, (void *)0);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), 2), pin_hook, (void *)1);
+    proto_rx_init(&sniff);
+    for (int ch = 0; ch < 8; ch++)
+        set_adc(ch, 0);
+
+    out("pty %s", pty.pty.slavename);
+    out("ready %u %s", avr->frequency, mode == MODE_LOCKSTEP ? "lockstep" : "free");
+
+    int stdin_every = 0;
+    while (!quitting && !stop_requested) {
+        pump_pty();
+        arm_feed();
+        if (may_run()) {
+            /* one slice of at most 100 us emulated time */
+            avr_cycle_count_t end = avr->cycle + avr->frequency / 10000;
+            if (mode == MODE_LOCKSTEP && ls_state == LS_WINDOW && window_end < end)
+                end = window_end;
+            while (avr->cycle < end && may_run()) {
+                uint16_t pc_before = (uint16_t)avr->pc;
+                int st = avr_run(avr);
+                if (avr->pc == 0 && pc_before != 0)
+                    boots++;
+                if (st == cpu_Crashed || st == cpu_Done) {
+                    out("crash %llu %u", (unsigned long long)avr->cycle, (unsigned)avr->pc);
+                    quitting = 1;
+                    break;
+                }
+                if (mode == MODE_LOCKSTEP && ls_state == LS_WINDOW && avr->cycle >= window_end)
+                    break;
+            }
+            if (mode == MODE_LOCKSTEP && ls_state == LS_WINDOW && avr->cycle >= window_end) {
+                long long ls, lw, rs, rw;
+                last_pulse(0, &ls, &lw);
+                last_pulse(1, &rs, &rw);
+                ls_state = LS_WAIT_GO;
+                out("tick %llu %s %d %d %lld %lld %lld %lld", (unsigned long long)avr->cycle, win_result,
+                    win_type, win_seq, ls, lw, rs, rw);
+            }
+            if (until_armed && avr->cycle >= until_cycle) {
+                until_armed = 0;
+                out("at %llu", (unsigned long long)avr->cycle);
+            }
+            release_output();
+            pace_wait();
+            if (++stdin_every >= 10) {   /* stdin every ~1 ms of emulated time */
+                stdin_every = 0;
+                read_stdin(0);
+            }
+        } else {
+            release_output();
+            read_stdin(200);   /* frozen: wait a little for a command or for host bytes */
+        }
+    }
+
+    out("bye");
+    pthread_cancel(pty.thread);
+    pthread_join(pty.thread, NULL);
+    close(pty.pty.s);
+    avr_terminate(avr);
+    return 0;
+}

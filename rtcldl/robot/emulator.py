@@ -1,0 +1,353 @@
+"""The real Nano firmware, run in the simavr emulator, as the robot's motor controller.
+
+`EmulatedArduino` runs ``firmware/build/simharness`` (``firmware/sim/harness.c``) on the firmware
+ELF built by ``make -C firmware``. The firmware's UART appears as a pty (``.port``), which the host
+loop opens with pyserial exactly like a real ``/dev/ttyUSB0``. The emulated servo pulses drive a
+simulated plant and the plant's light sensors come back as ADC inputs.
+
+Time. The harness runs in lockstep: emulated time moves only while host bytes are on the emulated
+wire (one byte per UART byte time) and for one world step ``plant.dt`` after each host frame (the
+"window"). The firmware's answers are held until the window has ended, and at that moment, if the
+frame was a ``MOTOR`` command, the world takes one step with the servo pulses the firmware produced
+in the window: ``plant.set_pulses(left_us, right_us)``, ``plant.advance()``, then
+``plant.sensor_counts()`` becomes the new ADC input. So one ``MOTOR`` is one world step of ``dt``,
+like the Python model of the Arduino, and the emulated time is a function of the host's byte stream
+alone: the run does not depend on how fast this machine is. The sensor values in the ``SENSORS``
+that acknowledges a ``MOTOR`` were sampled by the firmware in that window, before the world step:
+the real firmware cannot report a light level the robot has not reached yet.
+
+`Harness` is the plain process wrapper with the line protocol, used by `EmulatedArduino` and by the
+firmware tests.
+"""
+from __future__ import annotations
+
+import collections
+import os
+import shutil
+import subprocess
+import threading
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+MOTOR_TYPE = 0x02
+_MIN_WINDOW_S = 0.025   # a window must hold one whole 20 ms servo frame after the command
+
+
+class HarnessError(RuntimeError):
+    """The emulator harness failed, or did not answer in time."""
+
+
+def find_harness(elf_path: str | os.PathLike[str], harness: str | os.PathLike[str] | None = None) -> Path:
+    """Locate the harness executable.
+
+    Order: the `harness` argument, ``$RTCLDL_SIMHARNESS``, ``simharness`` beside the ELF (where
+    ``make -C firmware`` puts both), then ``simharness`` on ``$PATH``.
+    """
+    candidates = []
+    if harness is not None:
+        candidates.append(Path(harness))
+    if os.environ.get("RTCLDL_SIMHARNESS"):
+        candidates.append(Path(os.environ["RTCLDL_SIMHARNESS"]))
+    candidates.append(Path(elf_path).resolve().parent / "simharness")
+    on_path = shutil.which("simharness")
+    if on_path:
+        candidates.append(Path(on_path))
+    for c in candidates:
+        if c.is_file() and os.access(c, os.X_OK):
+            return c
+    raise FileNotFoundError(
+        "simavr harness not found (looked for " + ", ".join(str(c) for c in candidates)
+        + "); build it with `make -C firmware harness` (needs libsimavr-dev and libsimavrparts1)")
+
+
+class Harness:
+    """The harness process and its line protocol (documented in ``firmware/sim/harness.c``).
+
+    Parameters
+    ----------
+    elf_path : path
+        Firmware ELF.
+    lockstep_us : float, optional
+        Window in µs after each host frame; None runs the emulator freely.
+    pace : float
+        Free mode only: emulated/real time ratio (0 = as fast as possible).
+    harness : path, optional
+        Harness executable (see `find_harness`).
+    timeout : float
+        Wall-clock seconds to wait for any single answer of the harness.
+    """
+
+    def __init__(self, elf_path: str | os.PathLike[str], *, lockstep_us: float | None = None,
+                 pace: float = 0.0, harness: str | os.PathLike[str] | None = None,
+                 timeout: float = 20.0) -> None:
+        elf = Path(elf_path)
+        if not elf.is_file():
+            raise FileNotFoundError(f"elf_path: no firmware ELF at {elf}")
+        if lockstep_us is not None and not lockstep_us >= 1000:
+            raise ValueError(f"lockstep_us must be at least 1000 µs, got {lockstep_us}")
+        if not pace >= 0:
+            raise ValueError(f"pace must be >= 0, got {pace}")
+        self.elf_path = elf
+        self.executable = find_harness(elf, harness)
+        self.lockstep_us = lockstep_us
+        self.pace = float(pace)
+        self.timeout = float(timeout)
+        self.port: str | None = None
+        self.frequency: int = 0
+        self._proc: subprocess.Popen[str] | None = None
+        self._reader: threading.Thread | None = None
+        self._cond = threading.Condition()
+        self._lines: dict[str, collections.deque[list[str]]] = collections.defaultdict(collections.deque)
+        self._noise: collections.deque[str] = collections.deque(maxlen=50)
+        self._closed = False
+
+    # -- process --------------------------------------------------------------------------
+    def open(self) -> None:
+        """Start the process and wait for its pty; the MCU is held until `start`."""
+        args = [str(self.executable)]
+        if self.lockstep_us is not None:
+            args += ["--lockstep", f"{self.lockstep_us:.3f}"]
+        else:
+            args += ["--pace", f"{self.pace:g}"]
+        args.append(str(self.elf_path))
+        self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                      stderr=subprocess.STDOUT, text=True, bufsize=1)
+        self._reader = threading.Thread(target=self._read, name="simharness-reader", daemon=True)
+        self._reader.start()
+        self.port = self.wait("pty")[0]
+        ready = self.wait("ready")
+        self.frequency = int(ready[0])
+
+    def _read(self) -> None:
+        assert self._proc is not None and self._proc.stdout is not None
+        for raw in self._proc.stdout:
+            line = raw.rstrip("\n")
+            with self._cond:
+                if line.startswith("@"):
+                    fields = line[1:].split()
+                    if fields:
+                        self._lines[fields[0]].append(fields[1:])
+                else:
+                    self._noise.append(line)
+                self._cond.notify_all()
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    def send(self, command: str) -> None:
+        """Send one command line."""
+        if self._proc is None or self._proc.stdin is None or self._proc.poll() is not None:
+            raise HarnessError("harness is not running" + self._tail())
+        try:
+            self._proc.stdin.write(command + "\n")
+            self._proc.stdin.flush()
+        except (BrokenPipeError, ValueError) as exc:
+            raise HarnessError(f"harness closed its input ({exc})" + self._tail()) from exc
+
+    def wait(self, kind: str, timeout: float | None = None) -> list[str]:
+        """Next ``@kind`` line's fields (in arrival order), waiting at most `timeout` s of wall time."""
+        deadline = time.monotonic() + (self.timeout if timeout is None else timeout)
+        with self._cond:
+            while True:
+                q = self._lines.get(kind)
+                if q:
+                    return q.popleft()
+                if self._lines.get("error"):
+                    raise HarnessError("harness: " + " ".join(self._lines["error"].popleft()))
+                if self._lines.get("crash"):
+                    raise HarnessError("firmware crashed in the emulator: " + " ".join(self._lines["crash"][0]))
+                if self._closed:
+                    raise HarnessError(f"harness exited while waiting for @{kind}" + self._tail())
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise HarnessError(f"no @{kind} from the harness within the wall timeout")
+                self._cond.wait(left)
+
+    def drain(self, kind: str) -> list[list[str]]:
+        """All ``@kind`` lines received so far, removed from the queue."""
+        with self._cond:
+            q = self._lines.get(kind)
+            out = list(q) if q else []
+            if q:
+                q.clear()
+            return out
+
+    def _tail(self) -> str:
+        with self._cond:
+            noise = list(self._noise)[-5:]
+        return ("; last output: " + " | ".join(noise)) if noise else ""
+
+    def close(self) -> None:
+        """Ask the harness to quit; kill it if it does not."""
+        proc, self._proc = self._proc, None
+        if proc is None:
+            return
+        try:
+            if proc.poll() is None and proc.stdin is not None:
+                proc.stdin.write("quit\n")
+                proc.stdin.flush()
+                proc.stdin.close()
+        except (BrokenPipeError, ValueError, OSError):
+            pass
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+        if proc.stdout is not None:
+            proc.stdout.close()
+        if self._reader is not None:
+            self._reader.join(timeout=5)
+
+    # -- commands ---------------------------------------------------------------------------
+    def start(self) -> int:
+        """Release the MCU; returns the cycle it starts at."""
+        self.send("start")
+        return int(self.wait("started")[0])
+
+    def set_adc(self, counts: Sequence[int]) -> None:
+        """Set A0.. to raw ADC counts (0..1023)."""
+        values = [int(c) for c in counts]
+        if not 1 <= len(values) <= 8:
+            raise ValueError(f"counts must hold 1..8 values, got {len(values)}")
+        if any(not 0 <= v <= 1023 for v in values):
+            raise ValueError(f"counts must be within 0..1023, got {values}")
+        self.send("adc " + " ".join(str(v) for v in values))
+
+    def time(self) -> tuple[int, int]:
+        """(emulated cycle, unexpected resets since load)."""
+        self.send("time")
+        f = self.wait("time")
+        return int(f[0]), int(f[1])
+
+    def until(self, cycle: int, timeout: float | None = None) -> int:
+        """Free mode: wait until emulated time reaches `cycle`; returns the cycle reached."""
+        self.send(f"until {int(cycle)}")
+        return int(self.wait("at", timeout)[0])
+
+    def pulses(self, n: int = 16) -> dict[int, list[tuple[int, int]]]:
+        """The last `n` pulses of each servo pin: {0: [(start, width)...], 1: [...]}, in cycles."""
+        self.drain("pulse")
+        self.send(f"pulses {int(n)}")
+        self.wait("end")   # the @pulse lines come before @end, so they are all queued now
+        out: dict[int, list[tuple[int, int]]] = {0: [], 1: []}
+        for f in self.drain("pulse"):
+            out[int(f[0])].append((int(f[1]), int(f[2])))
+        return out
+
+    def _has(self, kind: str) -> bool:
+        with self._cond:
+            return bool(self._lines.get(kind))
+
+    def reset(self) -> int:
+        self.send("reset")
+        return int(self.wait("reset")[0])
+
+    def go(self) -> None:
+        self.send("go")
+
+    def us(self, cycles: float) -> float:
+        """Cycles to µs."""
+        return cycles * 1e6 / self.frequency
+
+
+class EmulatedArduino:
+    """The firmware ELF in simavr, driving `plant` and fed by its sensors (see the module doc).
+
+    Parameters
+    ----------
+    elf_path : path
+        Firmware ELF (``firmware/build/rtcldl_nano.elf``).
+    plant : object
+        ``dt`` (s), ``n_sensors``, ``sensor_counts()`` (raw counts 0..1023), ``set_pulses(left_us,
+        right_us)`` and ``advance()`` (one step of ``dt``), as `rtcldl.robot.simdevice.SimPlant`.
+    harness : path, optional
+        Harness executable (default: ``simharness`` beside the ELF).
+    timeout : float
+        Wall-clock seconds to wait for the harness at any one point.
+
+    Attributes
+    ----------
+    port : str
+        The pty to open with pyserial (after `start`).
+    steps : int
+        World steps taken (one per MOTOR).
+    stale_pulses : int
+        Steps whose last complete pulse began before the command (0 unless ``dt`` is too short).
+    """
+
+    def __init__(self, elf_path: str | os.PathLike[str], plant: Any, *,
+                 harness: str | os.PathLike[str] | None = None, timeout: float = 20.0) -> None:
+        dt = float(getattr(plant, "dt", float("nan")))
+        if not dt >= _MIN_WINDOW_S:
+            raise ValueError(f"plant.dt must be at least {_MIN_WINDOW_S} s (one 20 ms servo frame "
+                             f"after the command), got {dt}")
+        self.plant = plant
+        self._harness = Harness(elf_path, lockstep_us=dt * 1e6, harness=harness, timeout=timeout)
+        self.port: str | None = None
+        self.steps = 0
+        self.stale_pulses = 0
+        self.last_pulses_us: tuple[float, float] | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+
+    def _counts(self) -> list[int]:
+        counts = [int(c) for c in self.plant.sensor_counts()]
+        return counts[:8]
+
+    def start(self) -> None:
+        """Start the emulator; the firmware boots (one window) and waits for the host."""
+        h = self._harness
+        h.open()
+        self.port = h.port
+        h.set_adc(self._counts())
+        h.start()
+        self._thread = threading.Thread(target=self._drive, name="emulated-arduino", daemon=True)
+        self._thread.start()
+
+    def _drive(self) -> None:
+        h = self._harness
+        try:
+            while not self._stop.is_set():
+                try:
+                    f = h.wait("tick", timeout=0.2)
+                except HarnessError as exc:
+                    if "within the wall timeout" in str(exc):
+                        continue
+                    raise
+                cycle = int(f[0])
+                result, ftype = f[1], int(f[2])
+                ls, lw, rs, rw = (int(x) for x in f[4:8])
+                if result == "frame" and ftype == MOTOR_TYPE and lw > 0 and rw > 0:
+                    window_start = cycle - h.lockstep_us * h.frequency / 1e6
+                    if min(ls, rs) < window_start:
+                        self.stale_pulses += 1
+                    left, right = h.us(lw), h.us(rw)
+                    self.last_pulses_us = (left, right)
+                    self.plant.set_pulses(left, right)
+                    self.plant.advance()
+                    self.steps += 1
+                    h.set_adc(self._counts())
+                h.go()
+        except BaseException as exc:  # reported by close(); the host sees the link go silent
+            self.error = exc
+
+    def close(self) -> None:
+        """Stop the emulator (idempotent). Raises the driver thread's error, if it had one."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10)
+            self._thread = None
+        self._harness.close()
+        if self.error is not None:
+            err, self.error = self.error, None
+            raise HarnessError(f"emulator driver failed: {err}") from err
+
+    def __enter__(self) -> "EmulatedArduino":
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
