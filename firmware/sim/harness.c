@@ -1,26 +1,33 @@
 /*
  * harness.c - run the real firmware ELF in simavr (libsimavr 1.6) and connect it to Python.
  *
- *   simharness [--lockstep WINDOW_US] [--pace FACTOR] [--mcu NAME] [--freq HZ] FIRMWARE.elf
+ *   simharness [--lockstep W_US[:T_US] [--idle-run MS]] [--pace FACTOR [--period US]]
+ *              [--mcu NAME] [--freq HZ] FIRMWARE.elf
  *
  * UART0 is bridged to a pty (simavr's uart_pty part); the pty's slave path is printed at start.
- * Host bytes go into the AVR one per UART byte time (10 bits at the firmware's baud rate), as
- * on a wire. The servo pulses on D9 (PB1, left) and D10 (PB2, right) are timed from the pin
+ * Host bytes go into the AVR one per UART byte time at the firmware's baud rate, as on a wire
+ * (11 bit times, not 10: simavr 1.6 counts a parity bit in every frame, see byte_cycles()). The servo pulses on D9 (PB1, left) and D10 (PB2, right) are timed from the pin
  * edges with avr->cycle (one cycle = 62.5 ns at 16 MHz). ADC inputs are set from stdin.
  *
  * Time modes
  *   free (default): the AVR runs continuously, paced to FACTOR x real time (--pace; 0 = as
  *     fast as it goes). Host bytes are fed as they arrive.
- *   lockstep (--lockstep W): emulated time moves only while host bytes are being fed, and for
- *     W us after each host frame's delimiter (the "window"). The firmware's output during a
- *     window is held back; at the window's end the harness prints @tick (with the pulses
- *     measured so far) and waits for "go", then releases the output. Emulated time is thus a
- *     function of the host's byte stream alone, whatever the wall clock does.
+ *   lockstep (--lockstep W[:T]): emulated time moves only while host bytes are being fed, and
+ *     for W us after each host frame's delimiter (the "window"). The firmware's output during a
+ *     window is held back. T us into the window (default T = W) the harness prints @tick (with
+ *     the pulses measured so far) and waits for "go" (new ADC values come before it); it then
+ *     runs the rest of the window and releases the output. Emulated time is thus a function of
+ *     the host's byte stream alone, whatever the wall clock does.
+ *     --idle-run MS: when nothing has happened for MS ms of wall time between windows, the
+ *     firmware runs at real time (heartbeats, command timeout) until the host sends again; this
+ *     moves the firmware's clock, never a window. Off unless given.
+ *   --period US (free mode): every US of emulated time the harness stops, prints @tick (RESULT
+ *     period) and waits for "go"; output is not held.
  *
  * stdin: one command a line
  *   start              release the MCU (it is held in reset until then)
  *   adc V0 [V1 .. V7]  raw ADC counts 0..1023 for A0.. (converted to millivolts for simavr)
- *   go                 (lockstep) continue after @tick
+ *   go                 continue after @tick
  *   until CYCLE        (free) print "@at CYCLE" once emulated time reaches CYCLE
  *   time               print "@time CYCLE BOOTS"
  *   pulses N           the last N pulses of each servo pin: "@pulse PIN START WIDTH" lines, "@end"
@@ -71,13 +78,19 @@ static volatile sig_atomic_t stop_requested;
 static int quitting;
 
 enum { MODE_FREE, MODE_LOCKSTEP };
-enum { LS_IDLE, LS_WINDOW, LS_WAIT_GO };
+enum { LS_IDLE, LS_WINDOW, LS_WAIT_GO, LS_SETTLE };
 static int mode = MODE_FREE;
 static int ls_state = LS_IDLE;
 static int started;
 static double pace = 1.0;
-static avr_cycle_count_t window_cycles;
-static avr_cycle_count_t window_end;
+static avr_cycle_count_t window_cycles, tick_cycles;   /* window length, @tick point in it */
+static avr_cycle_count_t window_end, window_tick;
+static double idle_run_s = -1;          /* lockstep: run at real time after this long idle (<0: never) */
+static int idle_running;
+static struct timespec idle_since;
+static avr_cycle_count_t period_cycles; /* free mode: @tick every period (0: none) */
+static avr_cycle_count_t period_next;
+static int period_wait;                 /* free mode: stopped at a period tick until "go" */
 
 /* host -> AVR gate */
 #define GATE_SIZE 8192
@@ -144,7 +157,9 @@ static avr_cycle_count_t byte_cycles(void)
     unsigned ubrr = avr->data[0xC4] | ((avr->data[0xC5] & 0x0F) << 8);   /* UBRR0L, UBRR0H */
     int u2x = (avr->data[0xC0] >> 1) & 1;                                /* UCSR0A.U2X0 */
     avr_cycle_count_t per_bit = (avr_cycle_count_t)(ubrr + 1) * (u2x ? 8 : 16);
-    return 10 * per_bit;   /* start, 8 data, stop */
+    /* simavr 1.6 counts a parity bit in every frame (11 bits for 8N1) and its receiver takes
+     * one byte per 11 bit times; feeding at the real 10 bits would overrun its 64-byte fifo */
+    return 11 * per_bit;
 }
 
 /* ---- host -> AVR ---- */
@@ -186,8 +201,9 @@ static void frame_done(avr_cycle_count_t when, proto_rx_result r)
         win_type = type;
         win_seq = seq;
         window_end = when + window_cycles;
+        window_tick = when + tick_cycles;
         ls_state = LS_WINDOW;
-        avr_cycle_timer_register(avr, window_cycles, wake_cb, (void *)1);
+        avr_cycle_timer_register(avr, tick_cycles, wake_cb, (void *)1);
     }
 }
 
@@ -300,8 +316,9 @@ static void start_window(const char *why)
     win_result = why;
     win_type = win_seq = -1;
     window_end = avr->cycle + window_cycles;
+    window_tick = avr->cycle + tick_cycles;
     ls_state = LS_WINDOW;
-    avr_cycle_timer_register(avr, window_cycles, wake_cb, (void *)1);
+    avr_cycle_timer_register(avr, tick_cycles, wake_cb, (void *)1);
 }
 
 static void command(char *line)
@@ -319,6 +336,10 @@ static void command(char *line)
         pace_cycle0 = avr->cycle;
         if (mode == MODE_LOCKSTEP)
             start_window("boot");
+        if (mode == MODE_FREE && period_cycles) {
+            period_next = avr->cycle + period_cycles;
+            avr_cycle_timer_register(avr, period_cycles, wake_cb, (void *)3);
+        }
         out("started %llu", (unsigned long long)avr->cycle);
     } else if (!strcmp(cmd, "adc")) {
         int ch = 0;
@@ -328,12 +349,23 @@ static void command(char *line)
         if (ch == 0)
             out("error adc needs 1..8 values");
     } else if (!strcmp(cmd, "go")) {
-        if (mode != MODE_LOCKSTEP || ls_state != LS_WAIT_GO) {
-            out("error go outside a lockstep tick");
+        if (mode == MODE_FREE && period_wait) {
+            period_wait = 0;
             return;
         }
-        ls_state = LS_IDLE;
-        release_output();
+        if (mode != MODE_LOCKSTEP || ls_state != LS_WAIT_GO) {
+            out("error go outside a tick");
+            return;
+        }
+        idle_running = 0;
+        clock_gettime(CLOCK_MONOTONIC, &idle_since);
+        if (window_end > avr->cycle) {
+            ls_state = LS_SETTLE;     /* the rest of the window, output still held */
+            avr_cycle_timer_register(avr, window_end - avr->cycle, wake_cb, (void *)1);
+        } else {
+            ls_state = LS_IDLE;
+            release_output();
+        }
     } else if (!strcmp(cmd, "until")) {
         char *tok = strtok(NULL, " \t\r\n");
         if (!tok || mode != MODE_FREE) {
@@ -400,27 +432,56 @@ static void read_stdin(int timeout_us)
 }
 
 /* ---- run loop ---- */
+static double since(const struct timespec *t0)
+{
+    struct timespec now;
+    clock_gettime(CLOCK_MONOTONIC, &now);
+    return (double)(now.tv_sec - t0->tv_sec) + 1e-9 * (double)(now.tv_nsec - t0->tv_nsec);
+}
+
 static int may_run(void)
 {
     if (!started)
         return 0;
     if (mode == MODE_FREE)
+        return !period_wait;
+    if (ls_state == LS_WINDOW || ls_state == LS_SETTLE)
         return 1;
-    if (ls_state == LS_WINDOW)
-        return 1;
-    return ls_state == LS_IDLE && feed_armed;
+    return ls_state == LS_IDLE && (feed_armed || idle_running);
 }
 
 static void pace_wait(void)
 {
-    if (mode != MODE_FREE || pace <= 0)
+    double factor = pace;
+    if (mode == MODE_LOCKSTEP) {
+        if (!idle_running || feed_armed)
+            return;
+        factor = 1.0;   /* idle running goes at real time */
+    }
+    if (factor <= 0)
         return;
-    struct timespec now;
-    clock_gettime(CLOCK_MONOTONIC, &now);
-    double wall = (double)(now.tv_sec - wall0.tv_sec) + 1e-9 * (double)(now.tv_nsec - wall0.tv_nsec);
-    double emu = (double)(avr->cycle - pace_cycle0) / avr->frequency / pace;
+    double wall = since(&wall0);
+    double emu = (double)(avr->cycle - pace_cycle0) / avr->frequency / factor;
     if (emu > wall + 0.0002)
         usleep((useconds_t)((emu - wall) * 1e6));
+}
+
+/* lockstep: after idle_run_s of wall time with nothing to do, let the firmware run at real
+ * time (heartbeats, timeouts) until the host sends again; windows are unaffected */
+static void idle_check(void)
+{
+    if (mode != MODE_LOCKSTEP || !started || idle_run_s < 0)
+        return;
+    if (ls_state != LS_IDLE || feed_armed) {
+        idle_running = 0;
+        clock_gettime(CLOCK_MONOTONIC, &idle_since);
+        return;
+    }
+    if (!idle_running && since(&idle_since) >= idle_run_s) {
+        idle_running = 1;
+        clock_gettime(CLOCK_MONOTONIC, &wall0);
+        pace_cycle0 = avr->cycle;
+    }
 }
 
 static void on_signal(int sig)
@@ -433,11 +494,17 @@ int main(int argc, char **argv)
 {
     const char *mcu = "atmega328p", *path = NULL;
     uint32_t freq = 16000000;
-    double window_us = 0;
+    double window_us = 0, tick_us = 0, period_us = 0;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--lockstep") && i + 1 < argc) {
             mode = MODE_LOCKSTEP;
-            window_us = atof(argv[++i]);
+            char *colon;
+            window_us = strtod(argv[++i], &colon);
+            tick_us = *colon == ':' ? atof(colon + 1) : window_us;
+        } else if (!strcmp(argv[i], "--idle-run") && i + 1 < argc) {
+            idle_run_s = atof(argv[++i]) * 1e-3;
+        } else if (!strcmp(argv[i], "--period") && i + 1 < argc) {
+            period_us = atof(argv[++i]);
         } else if (!strcmp(argv[i], "--pace") && i + 1 < argc) {
             pace = atof(argv[++i]);
         } else if (!strcmp(argv[i], "--mcu") && i + 1 < argc) {
@@ -447,8 +514,8 @@ int main(int argc, char **argv)
         } else if (argv[i][0] != '-' && !path) {
             path = argv[i];
         } else {
-            fprintf(stderr, "usage: %s [--lockstep WINDOW_US] [--pace FACTOR] [--mcu NAME] "
-                            "[--freq HZ] FIRMWARE.elf\n", argv[0]);
+            fprintf(stderr, "usage: %s [--lockstep WINDOW_US[:TICK_US] [--idle-run MS]] [--pace FACTOR "
+                            "[--period US]] [--mcu NAME] [--freq HZ] FIRMWARE.elf\n", argv[0]);
             return 2;
         }
     }
@@ -456,8 +523,8 @@ int main(int argc, char **argv)
         fprintf(stderr, "simharness: no firmware given\n");
         return 2;
     }
-    if (mode == MODE_LOCKSTEP && window_us < 1000) {
-        fprintf(stderr, "simharness: --lockstep window must be at least 1000 us\n");
+    if (mode == MODE_LOCKSTEP && (window_us < 1000 || tick_us < 1000 || tick_us > window_us)) {
+        fprintf(stderr, "simharness: --lockstep W[:T] needs 1000 us <= T <= W\n");
         return 2;
     }
     setvbuf(stdout, NULL, _IOLBF, 0);
@@ -483,6 +550,8 @@ int main(int argc, char **argv)
     avr->log = LOG_ERROR;
     avr->sleep = no_sleep;
     window_cycles = (avr_cycle_count_t)(window_us * 1e-6 * avr->frequency);
+    tick_cycles = (avr_cycle_count_t)(tick_us * 1e-6 * avr->frequency);
+    period_cycles = (avr_cycle_count_t)(period_us * 1e-6 * avr->frequency);
 
     /* the pty thread inherits a blocked signal mask, so SIGINT/SIGTERM reach only us */
     sigset_t all, old;
@@ -522,11 +591,16 @@ int main(int argc, char **argv)
     while (!quitting && !stop_requested) {
         pump_pty();
         arm_feed();
+        idle_check();
         if (may_run()) {
             /* one slice of at most 100 us emulated time */
             avr_cycle_count_t end = avr->cycle + avr->frequency / 10000;
-            if (mode == MODE_LOCKSTEP && ls_state == LS_WINDOW && window_end < end)
+            if (mode == MODE_LOCKSTEP && ls_state == LS_WINDOW && window_tick < end)
+                end = window_tick;
+            if (mode == MODE_LOCKSTEP && ls_state == LS_SETTLE && window_end < end)
                 end = window_end;
+            if (mode == MODE_FREE && period_cycles && period_next < end)
+                end = period_next;
             while (avr->cycle < end && may_run()) {
                 uint16_t pc_before = (uint16_t)avr->pc;
                 int st = avr_run(avr);
@@ -537,16 +611,31 @@ int main(int argc, char **argv)
                     quitting = 1;
                     break;
                 }
-                if (mode == MODE_LOCKSTEP && ls_state == LS_WINDOW && avr->cycle >= window_end)
+                if (mode == MODE_LOCKSTEP && ((ls_state == LS_WINDOW && avr->cycle >= window_tick) ||
+                                              (ls_state == LS_SETTLE && avr->cycle >= window_end)))
                     break;
             }
-            if (mode == MODE_LOCKSTEP && ls_state == LS_WINDOW && avr->cycle >= window_end) {
+            if (mode == MODE_LOCKSTEP && ls_state == LS_SETTLE && avr->cycle >= window_end) {
+                ls_state = LS_IDLE;
+                release_output();
+            }
+            if (mode == MODE_LOCKSTEP && ls_state == LS_WINDOW && avr->cycle >= window_tick) {
                 long long ls, lw, rs, rw;
                 last_pulse(0, &ls, &lw);
                 last_pulse(1, &rs, &rw);
                 ls_state = LS_WAIT_GO;
                 out("tick %llu %s %d %d %lld %lld %lld %lld", (unsigned long long)avr->cycle, win_result,
                     win_type, win_seq, ls, lw, rs, rw);
+            }
+            if (mode == MODE_FREE && period_cycles && avr->cycle >= period_next) {
+                long long ls, lw, rs, rw;
+                last_pulse(0, &ls, &lw);
+                last_pulse(1, &rs, &rw);
+                period_next += period_cycles;
+                avr_cycle_timer_register(avr, period_next - avr->cycle, wake_cb, (void *)3);
+                period_wait = 1;
+                out("tick %llu period -1 -1 %lld %lld %lld %lld", (unsigned long long)avr->cycle,
+                    ls, lw, rs, rw);
             }
             if (until_armed && avr->cycle >= until_cycle) {
                 until_armed = 0;
@@ -560,7 +649,7 @@ int main(int argc, char **argv)
             }
         } else {
             release_output();
-            read_stdin(200);   /* frozen: wait a little for a command or for host bytes */
+            read_stdin(period_wait ? 1000 : 200);   /* frozen: wait for a command or host bytes */
         }
     }
 

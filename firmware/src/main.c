@@ -187,9 +187,9 @@ static uint8_t uart_send(void *ctx, const uint8_t *frame, uint8_t len)
 
 static void uart_init(void)
 {
+    UCSR0A = _BV(U2X0);              /* before UBRR0: simavr 1.6 takes U2X0 at the UBRR0 write */
     UBRR0H = 0;
     UBRR0L = 16;                     /* 115200 baud with U2X: +2.1 % */
-    UCSR0A = _BV(U2X0);
     UCSR0C = _BV(UCSZ01) | _BV(UCSZ00);
     UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
 }

@@ -7,14 +7,18 @@ simulated plant and the plant's light sensors come back as ADC inputs.
 
 Time. The harness runs in lockstep: emulated time moves only while host bytes are on the emulated
 wire (one byte per UART byte time) and for one world step ``plant.dt`` after each host frame (the
-"window"). The firmware's answers are held until the window has ended, and at that moment, if the
-frame was a ``MOTOR`` command, the world takes one step with the servo pulses the firmware produced
-in the window: ``plant.set_pulses(left_us, right_us)``, ``plant.advance()``, then
-``plant.sensor_counts()`` becomes the new ADC input. So one ``MOTOR`` is one world step of ``dt``,
-like the Python model of the Arduino, and the emulated time is a function of the host's byte stream
-alone: the run does not depend on how fast this machine is. The sensor values in the ``SENSORS``
-that acknowledges a ``MOTOR`` were sampled by the firmware in that window, before the world step:
-the real firmware cannot report a light level the robot has not reached yet.
+"window"); the firmware's answers are held until the window has ended. 22 ms into the window of a
+``MOTOR`` (one whole 20 ms servo frame after the command) the world takes one step with the servo
+pulses the firmware produced: ``plant.set_pulses(left_us, right_us)``, ``plant.advance()``, and
+``plant.sensor_counts()`` becomes the new ADC input, which the firmware samples for the rest of the
+window (``dt - 22`` ms, 11 ms at 30 Hz: 13 rounds of its A0..A7 scan). So one ``MOTOR`` is one
+world step of ``dt``, like the Python model of the Arduino, and the emulated time is a function of
+the host's byte stream alone: the run does not depend on how fast this machine is. The ``SENSORS``
+that acknowledges a ``MOTOR`` is sent when the command arrives, so it reports the world after the
+previous step: the real firmware cannot report a light level the robot has not reached yet.
+Between windows, when the host has sent nothing for 20 ms of wall time, the firmware runs at real
+time (heartbeats, command timeout, as a real board would while the host is busy); this moves the
+firmware's clock, never a world step.
 
 `Harness` is the plain process wrapper with the line protocol, used by `EmulatedArduino` and by the
 firmware tests.
@@ -31,7 +35,9 @@ from pathlib import Path
 from typing import Any, Sequence
 
 MOTOR_TYPE = 0x02
-_MIN_WINDOW_S = 0.025   # a window must hold one whole 20 ms servo frame after the command
+_TICK_S = 0.022         # one whole 20 ms servo frame (and its pulse) after the command
+_MIN_WINDOW_S = 0.025   # and at least 3 ms (3.6 ADC rounds) of sampling after the world step
+_IDLE_RUN_MS = 20.0
 
 
 class HarnessError(RuntimeError):
@@ -70,6 +76,14 @@ class Harness:
         Firmware ELF.
     lockstep_us : float, optional
         Window in µs after each host frame; None runs the emulator freely.
+    tick_us : float, optional
+        Lockstep: the point in the window (µs, default its end) at which ``@tick`` stops the
+        emulator until `go`.
+    period_us : float, optional
+        Free mode: stop with ``@tick`` every `period_us` of emulated time until `go`.
+    idle_run_ms : float, optional
+        Lockstep: after this long (wall ms) with nothing to do, run the firmware at real time
+        until the host sends again (heartbeats, timeouts); None: never.
     pace : float
         Free mode only: emulated/real time ratio (0 = as fast as possible).
     harness : path, optional
@@ -79,15 +93,24 @@ class Harness:
     """
 
     def __init__(self, elf_path: str | os.PathLike[str], *, lockstep_us: float | None = None,
-                 pace: float = 0.0, harness: str | os.PathLike[str] | None = None,
-                 timeout: float = 20.0) -> None:
+                 tick_us: float | None = None, pace: float = 0.0, period_us: float | None = None, idle_run_ms: float | None = None,
+                 harness: str | os.PathLike[str] | None = None, timeout: float = 20.0) -> None:
         elf = Path(elf_path)
         if not elf.is_file():
             raise FileNotFoundError(f"elf_path: no firmware ELF at {elf}")
         if lockstep_us is not None and not lockstep_us >= 1000:
             raise ValueError(f"lockstep_us must be at least 1000 µs, got {lockstep_us}")
+        if tick_us is not None and (lockstep_us is None or not 1000 <= tick_us <= lockstep_us):
+            raise ValueError(f"tick_us must lie in 1000..lockstep_us µs (lockstep only), got {tick_us}")
+        self.tick_us = lockstep_us if tick_us is None else float(tick_us)
         if not pace >= 0:
             raise ValueError(f"pace must be >= 0, got {pace}")
+        if period_us is not None and (lockstep_us is not None or not period_us >= 1000):
+            raise ValueError(f"period_us must be >= 1000 µs and needs free mode, got {period_us}")
+        if idle_run_ms is not None and (lockstep_us is None or not idle_run_ms >= 0):
+            raise ValueError(f"idle_run_ms must be >= 0 and needs lockstep, got {idle_run_ms}")
+        self.period_us = period_us
+        self.idle_run_ms = idle_run_ms
         self.elf_path = elf
         self.executable = find_harness(elf, harness)
         self.lockstep_us = lockstep_us
@@ -107,12 +130,17 @@ class Harness:
         """Start the process and wait for its pty; the MCU is held until `start`."""
         args = [str(self.executable)]
         if self.lockstep_us is not None:
-            args += ["--lockstep", f"{self.lockstep_us:.3f}"]
+            args += ["--lockstep", f"{self.lockstep_us:.3f}:{self.tick_us:.3f}"]
+            if self.idle_run_ms is not None:
+                args += ["--idle-run", f"{self.idle_run_ms:g}"]
         else:
             args += ["--pace", f"{self.pace:g}"]
+            if self.period_us is not None:
+                args += ["--period", f"{self.period_us:.3f}"]
         args.append(str(self.elf_path))
         self._proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                      stderr=subprocess.STDOUT, text=True, bufsize=1)
+                                      stderr=subprocess.STDOUT, text=True, encoding="utf-8",
+                                      errors="replace", bufsize=1)
         self._reader = threading.Thread(target=self._read, name="simharness-reader", daemon=True)
         self._reader.start()
         self.port = self.wait("pty")[0]
@@ -284,7 +312,8 @@ class EmulatedArduino:
             raise ValueError(f"plant.dt must be at least {_MIN_WINDOW_S} s (one 20 ms servo frame "
                              f"after the command), got {dt}")
         self.plant = plant
-        self._harness = Harness(elf_path, lockstep_us=dt * 1e6, harness=harness, timeout=timeout)
+        self._harness = Harness(elf_path, lockstep_us=dt * 1e6, tick_us=_TICK_S * 1e6,
+                                idle_run_ms=_IDLE_RUN_MS, harness=harness, timeout=timeout)
         self.port: str | None = None
         self.steps = 0
         self.stale_pulses = 0
@@ -321,7 +350,7 @@ class EmulatedArduino:
                 result, ftype = f[1], int(f[2])
                 ls, lw, rs, rw = (int(x) for x in f[4:8])
                 if result == "frame" and ftype == MOTOR_TYPE and lw > 0 and rw > 0:
-                    window_start = cycle - h.lockstep_us * h.frequency / 1e6
+                    window_start = cycle - h.tick_us * h.frequency / 1e6
                     if min(ls, rs) < window_start:
                         self.stale_pulses += 1
                     left, right = h.us(lw), h.us(rw)

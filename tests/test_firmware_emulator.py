@@ -1,0 +1,297 @@
+"""The real firmware ELF (avr-gcc) in simavr, through the harness and a pty opened with pyserial.
+
+Most tests run the harness in lockstep: emulated time moves only while host bytes are on the wire
+and for one window after each frame delimiter, so every assertion is on emulated time and the
+outcome does not depend on the machine's load. Wall-clock timeouts are only there to fail a hung
+run.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fwtools import (
+    CONFIG, CYCLES_PER_US, ERROR, HELLO, MOTOR, SENSORS, Reader, build_all, config, frame, hello_req,
+    motor, open_serial,
+)
+from rtcldl.robot.emulator import EmulatedArduino, Harness
+
+ST_LINKED, ST_DRIVING, ST_TIMEOUT, ST_RX_ERROR = 0x01, 0x02, 0x04, 0x20
+FRAME_CYCLES = 20_000 * CYCLES_PER_US
+MS = 1000 * CYCLES_PER_US
+
+
+@pytest.fixture(scope="module")
+def elf():
+    path, _ = build_all()
+    return path
+
+
+class Rig:
+    """A lockstep harness, the pty opened with pyserial, and helpers to step it."""
+
+    def __init__(self, elf, window_ms: float, adc=None):
+        self.h = Harness(elf, lockstep_us=window_ms * 1000)
+        self.h.open()
+        self.ser = open_serial(self.h.port)
+        self.rd = Reader(self.ser)
+        if adc is not None:
+            self.h.set_adc(adc)
+        self.h.start()
+        self.boot = self.tick()               # the boot window
+
+    def tick(self) -> list[str]:
+        t = self.h.wait("tick")
+        self.h.go()
+        return t
+
+    def send(self, data: bytes, n_frames: int = 0):
+        """Write `data`, step every window it opens, return (rx events, ticks, frames read)."""
+        self.ser.write(data)
+        ticks = [self.tick() for _ in range(data.count(0))]
+        rx = self.h.drain("rx")
+        frames = self.rd.read_n(n_frames) if n_frames else []
+        return rx, ticks, frames
+
+    def link(self):
+        banner = self.rd.read_n(1)[0]
+        _, _, (hello,) = self.send(b"\x00" + hello_req(0), 1)
+        assert hello.type == HELLO and hello.seq == 0
+        return banner
+
+    def close(self):
+        self.ser.close()
+        self.h.close()
+
+
+@pytest.fixture
+def rig_factory(elf):
+    rigs = []
+
+    def make(window_ms, adc=None):
+        r = Rig(elf, window_ms, adc)
+        rigs.append(r)
+        return r
+
+    yield make
+    for r in rigs:
+        r.close()
+
+
+def test_hello_and_version_handshake(rig_factory):
+    r = rig_factory(30)
+    banner = r.rd.read_n(1)[0]
+    assert (banner.type, banner.seq) == (HELLO, 0)
+    assert list(banner.payload) == [1, 1, 0, 0, 8, 100]   # protocol 1, firmware 1.0.0, 8 sensors, 100 ms
+    # before the handshake a MOTOR is refused
+    _, _, (err,) = r.send(b"\x00" + motor(1, 100, 100), 1)
+    assert err.type == ERROR and list(err.payload) == [4, MOTOR]          # NOT_LINKED
+    # another protocol version: HELLO (so the host can name both) and ERROR VERSION
+    _, _, (hello, err) = r.send(hello_req(0, version=2), 2)
+    assert hello.type == HELLO and hello.payload[0] == 1
+    assert err.type == ERROR and list(err.payload) == [3, 2]
+    # the right version links; the device's seq restarts at 0
+    _, _, (hello,) = r.send(hello_req(0, version=1), 1)
+    assert (hello.type, hello.seq) == (HELLO, 0)
+    _, _, (rep,) = r.send(motor(1, 0, 0), 1)
+    assert rep.type == SENSORS and rep.seq == 1 and rep.sensors["ack"] == 1
+    assert rep.sensors["status"] & ST_LINKED
+    assert r.h.time()[1] == 0   # no reset
+
+
+def _expected(trim, cmd):
+    off = [max(-200, min(200, c)) for c in cmd]
+    left = 1500 + trim[0] + off[0]
+    right = 1500 + trim[1] - off[1]
+    return [max(1300, min(1700, v)) for v in (left, right)]
+
+
+def test_motor_commands_give_pulse_widths_within_10us(rig_factory):
+    r = rig_factory(45)      # a window holds two whole 20 ms servo frames
+    r.link()
+    trim = (20, -30)
+    _, _, (rep,) = r.send(config(1, trim[0], trim[1], 8, 4), 1)
+    assert rep.type == SENSORS and rep.sensors["ack"] == 1
+    worst = 0.0
+    seq = 2
+    for cmd in [(100, 80), (-150, 40), (200, -200), (0, 0), (400, -400), (-37, 113)]:
+        rx, (tick,), (rep,) = r.send(motor(seq, *cmd), 1)
+        assert rep.sensors["ack"] == seq and rep.sensors["status"] & ST_DRIVING
+        t_cmd = int(rx[-1][0])
+        r.send(b"\x00")       # one more window: more pulses at the new width (MOTOR < 200 ms ago)
+        want = _expected(trim, cmd)
+        pulses = r.h.pulses(8)
+        for pin in (0, 1):
+            after = [(s, w) for s, w in pulses[pin] if s > t_cmd + 1 * MS]
+            assert len(after) >= 2, (pin, pulses[pin], t_cmd)
+            for s, w in after:
+                err = w / CYCLES_PER_US - want[pin]
+                worst = max(worst, abs(err))
+                assert abs(err) <= 10.0, (cmd, pin, w / CYCLES_PER_US, want[pin])
+            starts = [s for s, _ in after]
+            assert all(abs(b - a - FRAME_CYCLES) <= 10 * CYCLES_PER_US for a, b in zip(starts, starts[1:]))
+        # the tick's last pulse (what EmulatedArduino feeds the world) is the commanded one too
+        lw, rw = int(tick[5]), int(tick[7])
+        assert abs(lw / CYCLES_PER_US - want[0]) <= 10 and abs(rw / CYCLES_PER_US - want[1]) <= 10
+        seq += 1
+    print(f"worst pulse-width error {worst:.3f} us")
+
+
+def test_injected_sensor_values_arrive_in_reports(rig_factory):
+    first = [0, 1, 511, 512, 1023, 700, 300, 42]
+    r = rig_factory(30, adc=first)
+    r.link()
+    _, _, (rep,) = r.send(motor(1, 0, 0), 1)
+    assert rep.sensors["values"] == first
+    second = [1023 - v for v in first]
+    r.h.set_adc(second)
+    r.send(b"\x00")          # a window in which the firmware samples the new values
+    _, _, (rep,) = r.send(motor(2, 0, 0), 1)
+    assert rep.sensors["values"] == second
+    # fewer sensors, no averaging
+    _, _, (rep,) = r.send(config(3, 0, 0, 3, 1), 1)
+    assert rep.sensors["ack"] == 3 and rep.sensors["values"] == second[:3]
+    # out-of-range CONFIG: ERROR BAD_VALUE naming the field, nothing changes
+    _, _, (err,) = r.send(config(4, 0, 0, 9, 1), 1)
+    assert err.type == ERROR and list(err.payload) == [5, 2]
+    _, _, (rep,) = r.send(motor(5, 0, 0), 1)
+    assert len(rep.sensors["values"]) == 3
+
+
+def test_command_timeout_stops_servos_within_250ms(rig_factory):
+    r = rig_factory(10)
+    r.link()
+    rx, _, (rep,) = r.send(motor(1, 150, 150), 1)
+    t_cmd = int(rx[-1][0])
+    reports = []
+    for _ in range(32):      # 32 lone zeros: 32 windows of 10 ms, no MOTOR
+        reports += r.send(b"\x00")[2]
+    reports += r.rd.read_all(0.2)
+    pulses = r.h.pulses(40)
+    for pin, driving in ((0, 1650), (1, 1350)):
+        seq = [(s - t_cmd, w / CYCLES_PER_US) for s, w in pulses[pin] if s > t_cmd + 1 * MS]
+        first_stop = next(i for i, (_, w) in enumerate(seq) if abs(w - 1500) <= 10)
+        assert all(abs(w - driving) <= 10 for _, w in seq[:first_stop]), seq
+        assert all(abs(w - 1500) <= 10 for _, w in seq[first_stop:]), seq
+        t_stop = seq[first_stop][0] / MS
+        assert 200 <= t_stop <= 250, (pin, t_stop)
+        assert seq[first_stop - 1][0] / MS < 200
+    heartbeats = [m.sensors for m in reports if m.type == SENSORS]
+    assert heartbeats and heartbeats[-1]["status"] & ST_TIMEOUT
+    assert not heartbeats[-1]["status"] & ST_DRIVING
+    # the next MOTOR drives again and clears TIMEOUT
+    _, _, (rep,) = r.send(motor(2, 10, 10), 1)
+    assert rep.sensors["status"] & (ST_DRIVING | ST_TIMEOUT) == ST_DRIVING
+
+
+def test_garbage_causes_no_reset_and_the_link_resynchronises(elf):
+    h = Harness(elf, pace=0)         # free running: the bytes stream in at the full baud rate
+    h.open()
+    try:
+        ser = open_serial(h.port)
+        rd = Reader(ser)
+        h.start()
+        ser.write(b"\x00" + hello_req(0))
+        msgs = rd.read_n(2)
+        assert [m.type for m in msgs] == [HELLO, HELLO] and msgs[1].seq == 0
+        rng = np.random.default_rng(5)
+        junk = bytes(rng.integers(0, 256, size=3000, dtype=np.uint8))
+        junk += b"\x55" * 200 + b"\x00"                      # an overlong frame
+        bad = bytearray(motor(7, 1, 1)); bad[3] ^= 0x10       # a corrupted MOTOR
+        ser.write(junk + bytes(bad) + motor(8, 50, 50))
+        deadline_rx = len(junk) + len(bad) + 10
+        assert deadline_rx > 0
+        got = []
+        while not any(m.type == SENSORS and m.sensors["ack"] == 8 for m in got):
+            got += rd.read_n(1)
+        rep = [m for m in got if m.type == SENSORS and m.sensors["ack"] == 8][0]
+        assert rep.sensors["rx_errors"] > 0 and rep.sensors["status"] & ST_RX_ERROR
+        assert rep.sensors["status"] & (ST_LINKED | ST_DRIVING) == ST_LINKED | ST_DRIVING
+        assert not [m for m in got if m.type == HELLO], "the firmware restarted"
+        ser.write(motor(9, 50, 50))
+        nxt = [m for m in rd.read_n(1)]
+        while not (nxt[-1].type == SENSORS and nxt[-1].sensors["ack"] == 9):
+            nxt += rd.read_n(1)
+        assert not nxt[-1].sensors["status"] & ST_RX_ERROR
+        assert nxt[-1].sensors["rx_errors"] == rep.sensors["rx_errors"]
+        cycle, boots = h.time()
+        assert boots == 0
+        # the servo pulses never stopped: 20 ms frames up to now
+        pulses = h.pulses(40)
+        for pin in (0, 1):
+            starts = [s for s, _ in pulses[pin]]
+            assert all(b - a <= FRAME_CYCLES + 10 * CYCLES_PER_US for a, b in zip(starts, starts[1:]))
+            assert cycle - starts[-1] <= FRAME_CYCLES + 2 * MS
+        # the DTR-like reset of the harness restarts the firmware: banner, unlinked, stopped
+        h.reset()
+        msgs = rd.read_n(1)
+        assert msgs[0].type == HELLO and msgs[0].seq == 0
+        ser.write(motor(10, 50, 50))
+        err = rd.read_n(1)[0]
+        assert err.type == ERROR and err.payload[0] == 4
+        ser.close()
+    finally:
+        h.close()
+
+
+class _RecordingPlant:
+    """A stand-in for SimPlant: records the pulses it is given and reports counts by step."""
+
+    dt = 1 / 30
+    n_sensors = 8
+
+    def __init__(self):
+        self.pulses = []
+        self.steps = 0
+
+    def sensor_counts(self):
+        return [(100 * self.steps + 10 * i) % 1024 for i in range(8)]
+
+    def set_pulses(self, left_us, right_us):
+        self.pulses.append((left_us, right_us))
+
+    def advance(self):
+        self.steps += 1
+
+
+def test_emulated_arduino_steps_the_plant_once_per_motor(elf):
+    plant = _RecordingPlant()
+    dev = EmulatedArduino(elf, plant)
+    dev.start()
+    try:
+        ser = open_serial(dev.port)
+        rd = Reader(ser)
+        ser.write(b"\x00" + hello_req(0))
+        while True:
+            m = rd.read_n(1)[0]
+            if m.type == HELLO and m.seq == 0 and rd.buf == b"":
+                break
+        cmds = [(0, 0), (100, 100), (-100, 50), (200, -200)]
+        reports = []
+        for k, cmd in enumerate(cmds, start=1):
+            ser.write(motor(k, *cmd))
+            m = rd.read_n(1)[0]
+            while not (m.type == SENSORS and m.sensors["ack"] == k):
+                m = rd.read_n(1)[0]
+            reports.append(m.sensors["values"])
+        ser.close()
+    finally:
+        dev.close()
+    assert plant.steps == len(cmds) == dev.steps and dev.stale_pulses == 0
+    for (left, right), cmd in zip(plant.pulses, cmds):
+        want = _expected((0, 0), cmd)
+        assert abs(left - want[0]) <= 10 and abs(right - want[1]) <= 10
+    # the ack of MOTOR k carries what the firmware sampled in its window: the world after step k-1
+    for k, values in enumerate(reports):
+        assert values == [(100 * k + 10 * i) % 1024 for i in range(8)]
+
+
+def test_bad_arguments(elf, tmp_path):
+    with pytest.raises(FileNotFoundError, match="elf_path"):
+        Harness(tmp_path / "none.elf")
+    with pytest.raises(ValueError, match="lockstep_us"):
+        Harness(elf, lockstep_us=10)
+    plant = _RecordingPlant()
+    plant.dt = 0.01
+    with pytest.raises(ValueError, match="plant.dt"):
+        EmulatedArduino(elf, plant)
