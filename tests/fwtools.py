@@ -147,9 +147,11 @@ class Msg:
 class Reader:
     """Frames from a pyserial port; anything that does not decode is an assertion failure."""
 
-    def __init__(self, ser) -> None:
+    def __init__(self, ser, torn_start: bool = False) -> None:
         self.ser = ser
         self.buf = bytearray()
+        # opening a port flushes its input, so the first frame may arrive torn: allow that once
+        self.torn_start = torn_start
 
     def read_all(self, wall_timeout: float = 0.3) -> list[Msg]:
         """Every frame that arrives within `wall_timeout` s."""
@@ -162,11 +164,20 @@ class Reader:
                 raw, self.buf = bytes(self.buf[:i]), self.buf[i + 1:]
                 if not raw:
                     continue
-                b = cobs_decode(raw)
-                assert b is not None and len(b) >= 4 and binascii.crc_hqx(b, 0) == 0, \
-                    f"device sent an invalid frame {raw.hex()}"
-                out.append(Msg(b))
+                b = self._check(raw)
+                if b is not None:
+                    out.append(Msg(b))
         return out
+
+    def _check(self, raw: bytes) -> bytes | None:
+        b = cobs_decode(raw)
+        ok = b is not None and len(b) >= 4 and binascii.crc_hqx(b, 0) == 0
+        if not ok and self.torn_start:
+            self.torn_start = False
+            return None
+        self.torn_start = False
+        assert ok, f"device sent an invalid frame {raw.hex()}"
+        return b
 
     def read_until(self, pred, wall_timeout: float = 20.0) -> list[Msg]:
         """Frames up to and including the first one for which `pred` is true."""
@@ -190,10 +201,9 @@ class Reader:
                 raw, self.buf = bytes(self.buf[:i]), self.buf[i + 1:]
                 if not raw:
                     continue
-                b = cobs_decode(raw)
-                assert b is not None and len(b) >= 4 and binascii.crc_hqx(b, 0) == 0, \
-                    f"device sent an invalid frame {raw.hex()}"
-                out.append(Msg(b))
+                b = self._check(raw)
+                if b is not None:
+                    out.append(Msg(b))
         return out
 
 

@@ -192,7 +192,7 @@ def test_garbage_causes_no_reset_and_the_link_resynchronises(elf):
         rd = Reader(ser)
         h.start()
         ser.write(b"\x00" + hello_req(0))
-        msgs = rd.read_n(2)
+        msgs = rd.read_n(2)   # the MCU was held until the port was open: the banner is whole
         assert [m.type for m in msgs] == [HELLO, HELLO] and msgs[1].seq == 0
         rng = np.random.default_rng(5)
         junk = bytes(rng.integers(0, 256, size=3000, dtype=np.uint8))
@@ -295,3 +295,27 @@ def test_bad_arguments(elf, tmp_path):
     plant.dt = 0.01
     with pytest.raises(ValueError, match="plant.dt"):
         EmulatedArduino(elf, plant)
+
+
+def test_emulated_arduino_real_time_mode_steps_every_dt(elf):
+    """lockstep=False: paced to real time, one world step per dt of emulated time."""
+    plant = _RecordingPlant()
+    plant.dt = 0.02
+    dev = EmulatedArduino(elf, plant, lockstep=False)
+    dev.start()
+    try:
+        ser = open_serial(dev.port)
+        rd = Reader(ser, torn_start=True)
+        ser.write(b"\x00" + hello_req(0))
+        rd.read_until(lambda m: m.type == HELLO and m.seq == 0)
+        ser.write(motor(1, 100, -100))
+        rd.read_until(lambda m: m.type == SENSORS and m.sensors["ack"] == 1)
+        steps0 = plant.steps
+        rd.read_until(lambda m: m.type == SENSORS and plant.steps >= steps0 + 5)   # heartbeats pass
+        cycle, _ = dev._harness.time()
+        ser.close()
+    finally:
+        dev.close()
+    # every step so far happened on the 20 ms grid of emulated time, none skipped
+    assert abs(plant.steps - cycle / (0.02 * 16e6)) <= 2
+    assert any(abs(left - 1600) <= 10 and abs(right - 1600) <= 10 for left, right in plant.pulses)

@@ -18,7 +18,9 @@ that acknowledges a ``MOTOR`` is sent when the command arrives, so it reports th
 previous step: the real firmware cannot report a light level the robot has not reached yet.
 Between windows, when the host has sent nothing for 20 ms of wall time, the firmware runs at real
 time (heartbeats, command timeout, as a real board would while the host is busy); this moves the
-firmware's clock, never a world step.
+firmware's clock, never a world step. With ``lockstep=False`` the emulator runs paced to real
+time instead and the world steps every ``dt`` of emulated time (if this machine cannot keep up,
+emulated time falls behind the wall clock; the world stays in step with the firmware).
 
 `Harness` is the plain process wrapper with the line protocol, used by `EmulatedArduino` and by the
 firmware tests.
@@ -290,6 +292,10 @@ class EmulatedArduino:
     plant : object
         ``dt`` (s), ``n_sensors``, ``sensor_counts()`` (raw counts 0..1023), ``set_pulses(left_us,
         right_us)`` and ``advance()`` (one step of ``dt``), as `rtcldl.robot.simdevice.SimPlant`.
+    lockstep : bool
+        True (``--rate 0``): one world step per ``MOTOR`` (module doc). False: the emulator runs at
+        real time and the world steps every ``dt`` of emulated time with the pulses of that moment,
+        whatever the host sends (``--rate`` > 0).
     harness : path, optional
         Harness executable (default: ``simharness`` beside the ELF).
     timeout : float
@@ -305,15 +311,22 @@ class EmulatedArduino:
         Steps whose last complete pulse began before the command (0 unless ``dt`` is too short).
     """
 
-    def __init__(self, elf_path: str | os.PathLike[str], plant: Any, *,
+    def __init__(self, elf_path: str | os.PathLike[str], plant: Any, *, lockstep: bool = True,
                  harness: str | os.PathLike[str] | None = None, timeout: float = 20.0) -> None:
         dt = float(getattr(plant, "dt", float("nan")))
-        if not dt >= _MIN_WINDOW_S:
-            raise ValueError(f"plant.dt must be at least {_MIN_WINDOW_S} s (one 20 ms servo frame "
-                             f"after the command), got {dt}")
+        if lockstep and not dt >= _MIN_WINDOW_S:
+            raise ValueError(f"plant.dt must be at least {_MIN_WINDOW_S} s in lockstep (a whole 20 ms "
+                             f"servo frame after the command, then sampling), got {dt}")
+        if not lockstep and not dt >= 0.001:
+            raise ValueError(f"plant.dt must be at least 0.001 s, got {dt}")
         self.plant = plant
-        self._harness = Harness(elf_path, lockstep_us=dt * 1e6, tick_us=_TICK_S * 1e6,
-                                idle_run_ms=_IDLE_RUN_MS, harness=harness, timeout=timeout)
+        self.lockstep = bool(lockstep)
+        if self.lockstep:
+            self._harness = Harness(elf_path, lockstep_us=dt * 1e6, tick_us=_TICK_S * 1e6,
+                                    idle_run_ms=_IDLE_RUN_MS, harness=harness, timeout=timeout)
+        else:
+            self._harness = Harness(elf_path, pace=1.0, period_us=dt * 1e6, harness=harness,
+                                    timeout=timeout)
         self.port: str | None = None
         self.steps = 0
         self.stale_pulses = 0
@@ -349,9 +362,9 @@ class EmulatedArduino:
                 cycle = int(f[0])
                 result, ftype = f[1], int(f[2])
                 ls, lw, rs, rw = (int(x) for x in f[4:8])
-                if result == "frame" and ftype == MOTOR_TYPE and lw > 0 and rw > 0:
-                    window_start = cycle - h.tick_us * h.frequency / 1e6
-                    if min(ls, rs) < window_start:
+                step = (result == "period") or (result == "frame" and ftype == MOTOR_TYPE)
+                if step and lw > 0 and rw > 0:
+                    if result == "frame" and min(ls, rs) < cycle - h.tick_us * h.frequency / 1e6:
                         self.stale_pulses += 1
                     left, right = h.us(lw), h.us(rw)
                     self.last_pulses_us = (left, right)
