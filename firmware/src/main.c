@@ -12,8 +12,8 @@
  *   emulates it wrongly (shared/notes/simavr.md), and a software edge in a compare interrupt
  *   is within a few us on the real part (the other interrupts are a few dozen cycles long).
  * - Time: the main loop accumulates TCNT1, so no timer interrupt is spent on a clock.
- * - ADC: free-running chain of conversions in the ADC interrupt, A0..A7 in turn, clk/128
- *   (104 us per conversion, each input every 0.83 ms); the last 16 samples of each input are kept.
+ * - ADC: Timer0 ticks every 248 us and its interrupt takes the last conversion and starts the
+ *   next, A0..A7 in turn (each input every 1.98 ms); the last 16 samples of each are kept.
  * - UART: 115200 8N1 (U2X, UBRR 16), receive and transmit through interrupt-driven rings.
  * - Watchdog: 250 ms; it is fed only while the servo interrupts are alive.
  * - The CPU sleeps (idle) when there is nothing to do; every interrupt wakes it.
@@ -88,14 +88,22 @@ static void servo_init(void)
     TCCR1B = _BV(CS11);    /* clk/8 */
 }
 
-/* ---- ADC ---- */
+/* ---- ADC, paced by Timer0 ---- */
+/* Timer0 (CTC, clk/64) ticks every 248 us and starts one conversion per tick; the
+ * conversion (13 ADC clocks at clk/128 = 104 us) is done long before the next tick reads it.
+ * One interrupt per sample, and none from the ADC itself. */
+#define ADC_TICK_OCR 61        /* 62 counts of 4 us = 248 us: A0..A7 every 1.98 ms */
 static volatile uint16_t adc_samples[DEV_MAX_SENSORS][DEV_MAX_AVERAGE];
 static volatile uint8_t adc_head[DEV_MAX_SENSORS];   /* next slot to write */
 static volatile uint8_t adc_count[DEV_MAX_SENSORS];  /* samples held, up to 16 */
 static uint8_t adc_channel;
+static volatile uint8_t adc_ticks;                   /* wakes the main loop's periodic work */
 
-ISR(ADC_vect, ISR_NOBLOCK)  /* the servo edges may interrupt this one */
+ISR(TIMER0_COMPA_vect, ISR_NOBLOCK)  /* the servo edges may interrupt this one */
 {
+    adc_ticks++;
+    if (ADCSRA & _BV(ADSC))
+        return;                      /* cannot happen at these rates; never read a busy ADC */
     uint16_t v = ADC;
     uint8_t ch = adc_channel;
     uint8_t h = adc_head[ch];
@@ -114,8 +122,12 @@ static void adc_init(void)
     DIDR0 = 0x3F;                                   /* A0..A5 digital inputs off (A6, A7 have none) */
     adc_channel = 0;
     ADMUX = _BV(REFS0);                             /* AVcc reference, A0 */
-    ADCSRA = _BV(ADEN) | _BV(ADIE) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);
+    ADCSRA = _BV(ADEN) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0);
     ADCSRA |= _BV(ADSC);
+    TCCR0A = _BV(WGM01);                            /* CTC */
+    OCR0A = ADC_TICK_OCR;
+    TIMSK0 = _BV(OCIE0A);
+    TCCR0B = _BV(CS01) | _BV(CS00);                 /* clk/64: 4 us */
 }
 
 static uint16_t sensor_mean(void *ctx, uint8_t ch, uint8_t average)
@@ -227,28 +239,35 @@ int main(void)
 
     uint8_t beats_seen = servo_beats;
     uint32_t beat_ms = clock_ms;
+    uint8_t done_tick = adc_ticks;
     for (;;) {
-        uint32_t now = clock_now_ms();
-        while (rx_tail != rx_head) {
-            uint8_t t = rx_tail;
-            uint8_t b = rx_ring[t];
-            rx_tail = (uint8_t)((t + 1) & (RX_RING - 1));
-            device_rx_byte(&dev, b, now);
+        /* most wake-ups are the ADC tick's (every 248 us): the protocol work runs when a byte
+         * came in or about 1 ms has passed, which keeps the CPU (and the emulator) mostly asleep */
+        uint8_t t = adc_ticks;
+        if (rx_tail != rx_head || (uint8_t)(t - done_tick) >= 4) {
+            done_tick = t;
+            uint32_t now = clock_now_ms();
+            while (rx_tail != rx_head) {
+                uint8_t t = rx_tail;
+                uint8_t b = rx_ring[t];
+                rx_tail = (uint8_t)((t + 1) & (RX_RING - 1));
+                device_rx_byte(&dev, b, now);
+            }
+            device_poll(&dev, now);
+            uint16_t l = (uint16_t)(device_pulse_us(&dev, 0) * TICKS_PER_US);
+            uint16_t r = (uint16_t)(device_pulse_us(&dev, 1) * TICKS_PER_US);
+            ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+                servo_target[0] = l;
+                servo_target[1] = r;
+            }
+            /* feed the watchdog only while the servo interrupt keeps beating (every 20 ms) */
+            if (servo_beats != beats_seen) {
+                beats_seen = servo_beats;
+                beat_ms = now;
+            }
+            if ((uint32_t)(now - beat_ms) < 100)
+                wdt_reset();
         }
-        device_poll(&dev, now);
-        uint16_t l = (uint16_t)(device_pulse_us(&dev, 0) * TICKS_PER_US);
-        uint16_t r = (uint16_t)(device_pulse_us(&dev, 1) * TICKS_PER_US);
-        ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
-            servo_target[0] = l;
-            servo_target[1] = r;
-        }
-        /* feed the watchdog only while the servo interrupt keeps beating (every 20 ms) */
-        if (servo_beats != beats_seen) {
-            beats_seen = servo_beats;
-            beat_ms = now;
-        }
-        if ((uint32_t)(now - beat_ms) < 100)
-            wdt_reset();
 
         cli();
         if (rx_tail == rx_head) {

@@ -11,7 +11,8 @@ wire (one byte per UART byte time) and for one world step ``plant.dt`` after eac
 ``MOTOR`` (one whole 20 ms servo frame after the command) the world takes one step with the servo
 pulses the firmware produced: ``plant.set_pulses(left_us, right_us)``, ``plant.advance()``, and
 ``plant.sensor_counts()`` becomes the new ADC input, which the firmware samples for the rest of the
-window (``dt - 22`` ms, 11 ms at 30 Hz: 13 rounds of its A0..A7 scan). So one ``MOTOR`` is one
+window (``dt - 22`` ms, 11 ms at 30 Hz: five rounds of its A0..A7 scan, more than the default
+``average`` of 4). So one ``MOTOR`` is one
 world step of ``dt``, like the Python model of the Arduino, and the emulated time is a function of
 the host's byte stream alone: the run does not depend on how fast this machine is. The ``SENSORS``
 that acknowledges a ``MOTOR`` is sent when the command arrives, so it reports the world after the
@@ -38,7 +39,7 @@ from typing import Any, Sequence
 
 MOTOR_TYPE = 0x02
 _TICK_S = 0.022         # one whole 20 ms servo frame (and its pulse) after the command
-_MIN_WINDOW_S = 0.025   # and at least 3 ms (3.6 ADC rounds) of sampling after the world step
+_MIN_WINDOW_S = 0.025   # and at least 3 ms of sampling after the world step
 _IDLE_RUN_MS = 20.0
 
 
