@@ -17,9 +17,11 @@ world step of ``dt``, like the Python model of the Arduino, and the emulated tim
 the host's byte stream alone: the run does not depend on how fast this machine is. The ``SENSORS``
 that acknowledges a ``MOTOR`` is sent when the command arrives, so it reports the world after the
 previous step: the real firmware cannot report a light level the robot has not reached yet.
-Between windows, when the host has sent nothing for 20 ms of wall time, the firmware runs at real
-time (heartbeats, command timeout, as a real board would while the host is busy); this moves the
-firmware's clock, never a world step. With ``lockstep=False`` the emulator runs paced to real
+Between windows, when the host has sent nothing for 250 ms of wall time (a stalled host; the
+lockstep loop sends every few ms), the firmware runs at real time until the host sends again:
+heartbeats keep the host's 300 ms link supervision satisfied and the command timeout stops the
+servos, as on a real board. That moves the firmware's clock, never a world step, but such a run is
+no longer bit-for-bit repeatable (heartbeats fall elsewhere); without a stall it is. With ``lockstep=False`` the emulator runs paced to real
 time instead and the world steps every ``dt`` of emulated time (if this machine cannot keep up,
 emulated time falls behind the wall clock; the world stays in step with the firmware).
 
@@ -40,7 +42,7 @@ from typing import Any, Sequence
 MOTOR_TYPE = 0x02
 _TICK_S = 0.022         # one whole 20 ms servo frame (and its pulse) after the command
 _MIN_WINDOW_S = 0.025   # and at least 3 ms of sampling after the world step
-_IDLE_RUN_MS = 20.0
+_IDLE_RUN_MS = 250.0   # below the host's 300 ms link supervision
 
 
 class HarnessError(RuntimeError):

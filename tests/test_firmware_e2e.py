@@ -1,0 +1,56 @@
+"""End to end: ``rtcldl robot --sim --firmware ELF`` with the real firmware in the emulator.
+
+The synthetic camera, the simulated world and the firmware run together: the world is driven by
+the pulse widths measured on the emulated pins and fed back through the injected ADC values.
+"""
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+
+import pytest
+
+from fwtools import ROOT, build_all
+
+if importlib.util.find_spec("rtcldl.cli.robot") is None:   # the robot loop is another issue
+    pytest.skip("rtcldl robot (the robot loop) is not in this build", allow_module_level=True)
+
+
+def _robot(*args: str, timeout: float = 600) -> dict:
+    proc = subprocess.run([sys.executable, "-m", "rtcldl.cli", "robot", "--sim", "--rate", "0", *args,
+                           "--json"], capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout)
+
+
+def test_1000_ticks_through_the_emulated_firmware_learn():
+    elf, _ = build_all()
+    # eta 0.05: the rate the robot loop documents for --sim (0.2 overshoots with the sensors'
+    # one-tick latency, which the real firmware has too)
+    out = _robot("--firmware", str(elf), "--steps", "1000", "--learning-rate", "0.05")
+    assert out["ticks"] == 1000 and out["stopped_reason"] == "steps"
+    assert out["link_errors"] == 0 and out["reconnects"] == 0 and out["frames_dropped"] == 0
+    assert out["firmware"] == "1.0.0"
+    # the robot issue's target: learning halves the RMS error of the reflex-only run
+    assert out["rms_error"] <= 0.5 * out["reflex_rms_error"], out
+    assert out["success_step"] is not None
+
+
+def test_lockstep_runs_repeat_bit_for_bit():
+    elf, _ = build_all()
+    a = _robot("--firmware", str(elf), "--steps", "100", "--learning-rate", "0.05", "--no-reference")
+    b = _robot("--firmware", str(elf), "--steps", "100", "--learning-rate", "0.05", "--no-reference")
+    assert a["rms_error"] == b["rms_error"] and a["mean_abs_error"] == b["mean_abs_error"]
+    assert a["link_errors"] == 0
+
+
+def test_a_file_that_is_not_firmware_is_refused(tmp_path):
+    build_all()
+    bogus = tmp_path / "not.elf"
+    bogus.write_bytes(b"not an ELF")
+    proc = subprocess.run([sys.executable, "-m", "rtcldl.cli", "robot", "--sim", "--firmware", str(bogus),
+                           "--steps", "5", "--json"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert proc.returncode != 0
+    assert "cannot read" in proc.stderr
