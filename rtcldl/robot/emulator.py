@@ -45,15 +45,19 @@ _MIN_WINDOW_S = 0.025   # and at least 3 ms of sampling after the world step
 _IDLE_RUN_MS = 250.0   # below the host's 300 ms link supervision
 
 
-class HarnessError(RuntimeError):
-    """The emulator harness failed, or did not answer in time."""
+class HarnessError(OSError):
+    """The emulator harness failed, or did not answer in time.
+
+    An `OSError`, as for a serial device that cannot be opened or stops answering.
+    """
 
 
 def find_harness(elf_path: str | os.PathLike[str], harness: str | os.PathLike[str] | None = None) -> Path:
     """Locate the harness executable.
 
     Order: the `harness` argument, ``$RTCLDL_SIMHARNESS``, ``simharness`` beside the ELF (where
-    ``make -C firmware`` puts both), then ``simharness`` on ``$PATH``.
+    ``make -C firmware`` puts both), ``firmware/build/simharness`` of a source checkout this
+    module runs from, then ``simharness`` on ``$PATH``.
     """
     candidates = []
     if harness is not None:
@@ -61,6 +65,7 @@ def find_harness(elf_path: str | os.PathLike[str], harness: str | os.PathLike[st
     if os.environ.get("RTCLDL_SIMHARNESS"):
         candidates.append(Path(os.environ["RTCLDL_SIMHARNESS"]))
     candidates.append(Path(elf_path).resolve().parent / "simharness")
+    candidates.append(Path(__file__).resolve().parents[2] / "firmware" / "build" / "simharness")
     on_path = shutil.which("simharness")
     if on_path:
         candidates.append(Path(on_path))
