@@ -136,11 +136,53 @@ def test_random_streams_accept_the_same_frames(lib):
     assert [g for g in c_got if g[0] == 2] == good
 
 
+def _mixed_stream(seed: int) -> tuple[bytes, list[bytes]]:
+    """Good frames of every length, garbage, corrupted and overlong frames, empty frames; and the
+    bodies (without CRC) of the good frames that follow a delimiter (after garbage that does not
+    end in one, the good frame is lost with it: that is the framing, not an error)."""
+    rng = np.random.default_rng(seed)
+    out = bytearray()
+    expected = []
+    for i in range(400):
+        b = body(int(rng.integers(0, 256)), i & 0xFF, bytes(rng.integers(0, 256, size=int(rng.integers(0, 57)),
+                                                                       dtype=np.uint8)))
+        kind = int(rng.integers(0, 5))
+        if kind == 0:
+            out += bytes(rng.integers(0, 256, size=int(rng.integers(1, 90)), dtype=np.uint8))
+        elif kind == 1:
+            f = bytearray(cobs_encode(b))
+            f[int(rng.integers(0, len(f)))] ^= 1 << int(rng.integers(0, 8))
+            out += f + b"\x00"
+        elif kind == 2:
+            out += b"\x07" * int(rng.integers(62, 200)) + b"\x00"
+        elif kind == 3:
+            out += b"\x00\x00"
+        if not out or out[-1] == 0:
+            expected.append(b[:-2])
+        out += cobs_encode(b) + b"\x00"
+    return bytes(out), expected
+
+
 def test_against_robot_protocol(lib):
-    """The host library's own codec (rtcldl.robot.protocol) gives the C code's frames."""
+    """The host library's codec (rtcldl.robot.protocol) and the C code: same frames, same drops."""
     protocol = pytest.importorskip("rtcldl.robot.protocol")
-    encode = getattr(protocol, "encode_body", None) or getattr(protocol, "encode_frame", None)
-    if encode is None:
-        pytest.skip("rtcldl.robot.protocol has no encode_body/encode_frame")
     for b, f in _vectors():
-        assert bytes(encode(b)) == f == c_frame(lib, b)
+        assert protocol.encode_frame(b[0], b[1], b[2:-2]) == f == c_frame(lib, b)
+        fr = protocol.decode_frame(f[:-1])
+        assert (fr.type, fr.seq, fr.payload) == (b[0], b[1], b[2:-2])
+    for seed in range(3):
+        stream, expected = _mixed_stream(seed)
+        dec = protocol.FrameDecoder(check_type=False)
+        py = [bytes([fr.type, fr.seq]) + fr.payload for fr in dec.feed(stream)]
+        rx = _Rx()
+        lib.proto_rx_init(ctypes.byref(rx))
+        c, c_errors = [], 0
+        for byte in stream:
+            r = lib.proto_rx_feed(ctypes.byref(rx), byte)
+            if r == RX_FRAME:
+                c.append(bytes(rx.body[:rx.body_len - 2]))
+            elif r != 0:
+                c_errors += 1
+        assert c == py
+        assert [g for g in c if g in expected] == expected and len(expected) > 300
+        assert c_errors == dec.n_errors > 0
