@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fwtools import (
-    CONFIG, CYCLES_PER_US, ERROR, HELLO, MOTOR, SENSORS, Reader, build_all, config, frame, hello_req,
+    CYCLES_PER_US, ERROR, HELLO, MOTOR, SENSORS, Reader, build_all, config, hello_req,
     motor, open_serial,
 )
 from rtcldl.robot.emulator import EmulatedArduino, Harness

@@ -274,15 +274,13 @@ class Harness:
             out[int(f[0])].append((int(f[1]), int(f[2])))
         return out
 
-    def _has(self, kind: str) -> bool:
-        with self._cond:
-            return bool(self._lines.get(kind))
-
     def reset(self) -> int:
+        """Reset the MCU as the Nano's DTR line does; returns the cycle."""
         self.send("reset")
         return int(self.wait("reset")[0])
 
     def go(self) -> None:
+        """Continue after an ``@tick``."""
         self.send("go")
 
     def us(self, cycles: float) -> float:
@@ -327,6 +325,9 @@ class EmulatedArduino:
                              f"servo frame after the command, then sampling), got {dt}")
         if not lockstep and not dt >= 0.001:
             raise ValueError(f"plant.dt must be at least 0.001 s, got {dt}")
+        n = int(getattr(plant, "n_sensors", 0))
+        if not 1 <= n <= 8:
+            raise ValueError(f"plant.n_sensors must be 1..8 (the Nano's A0..A7), got {n}")
         self.plant = plant
         self.lockstep = bool(lockstep)
         if self.lockstep:
@@ -344,16 +345,19 @@ class EmulatedArduino:
         self.error: BaseException | None = None
 
     def _counts(self) -> list[int]:
-        counts = [int(c) for c in self.plant.sensor_counts()]
-        return counts[:8]
+        return [int(c) for c in self.plant.sensor_counts()]
 
     def start(self) -> None:
         """Start the emulator; the firmware boots (one window) and waits for the host."""
         h = self._harness
-        h.open()
+        try:
+            h.open()
+            h.set_adc(self._counts())
+            h.start()
+        except BaseException:
+            h.close()
+            raise
         self.port = h.port
-        h.set_adc(self._counts())
-        h.start()
         self._thread = threading.Thread(target=self._drive, name="emulated-arduino", daemon=True)
         self._thread.start()
 
