@@ -99,6 +99,20 @@ def test_hello_and_version_handshake(rig_factory):
     assert r.h.time()[1] == 0   # no reset
 
 
+def _link_free_running(ser, rd: Reader) -> None:
+    """Handshake with a free-running emulator as the host does: bytes sent while the firmware
+    boots are lost (its UART is not on yet), so repeat HELLO_REQ until a MOTOR is accepted."""
+    for attempt in range(10):
+        ser.write(b"\x00" + hello_req(0))
+        rd.read_all(0.2)
+        probe = 100 + attempt
+        ser.write(motor(probe, 0, 0))
+        m = rd.read_until(lambda m: (m.type == SENSORS and m.sensors["ack"] == probe) or m.type == ERROR)[-1]
+        if m.type == SENSORS:
+            return
+    raise AssertionError("no link after 10 HELLO_REQ")
+
+
 def _expected(trim, cmd):
     off = [max(-200, min(200, c)) for c in cmd]
     left = 1500 + trim[0] + off[0]
@@ -191,27 +205,20 @@ def test_garbage_causes_no_reset_and_the_link_resynchronises(elf):
         ser = open_serial(h.port)
         rd = Reader(ser)
         h.start()
-        ser.write(b"\x00" + hello_req(0))
-        msgs = rd.read_n(2)   # the MCU was held until the port was open: the banner is whole
-        assert [m.type for m in msgs] == [HELLO, HELLO] and msgs[1].seq == 0
+        assert rd.read_n(1)[0].type == HELLO   # the MCU was held until the port was open: whole banner
+        _link_free_running(ser, rd)
         rng = np.random.default_rng(5)
         junk = bytes(rng.integers(0, 256, size=3000, dtype=np.uint8))
         junk += b"\x55" * 200 + b"\x00"                      # an overlong frame
         bad = bytearray(motor(7, 1, 1)); bad[3] ^= 0x10       # a corrupted MOTOR
         ser.write(junk + bytes(bad) + motor(8, 50, 50))
-        deadline_rx = len(junk) + len(bad) + 10
-        assert deadline_rx > 0
-        got = []
-        while not any(m.type == SENSORS and m.sensors["ack"] == 8 for m in got):
-            got += rd.read_n(1)
-        rep = [m for m in got if m.type == SENSORS and m.sensors["ack"] == 8][0]
+        got = rd.read_until(lambda m: m.type == SENSORS and m.sensors["ack"] == 8)
+        rep = got[-1]
         assert rep.sensors["rx_errors"] > 0 and rep.sensors["status"] & ST_RX_ERROR
         assert rep.sensors["status"] & (ST_LINKED | ST_DRIVING) == ST_LINKED | ST_DRIVING
         assert not [m for m in got if m.type == HELLO], "the firmware restarted"
         ser.write(motor(9, 50, 50))
-        nxt = [m for m in rd.read_n(1)]
-        while not (nxt[-1].type == SENSORS and nxt[-1].sensors["ack"] == 9):
-            nxt += rd.read_n(1)
+        nxt = rd.read_until(lambda m: m.type == SENSORS and m.sensors["ack"] == 9)
         assert not nxt[-1].sensors["status"] & ST_RX_ERROR
         assert nxt[-1].sensors["rx_errors"] == rep.sensors["rx_errors"]
         cycle, boots = h.time()
@@ -224,10 +231,10 @@ def test_garbage_causes_no_reset_and_the_link_resynchronises(elf):
             assert cycle - starts[-1] <= FRAME_CYCLES + 2 * MS
         # the DTR-like reset of the harness restarts the firmware: banner, unlinked, stopped
         h.reset()
-        msgs = rd.read_n(1)
-        assert msgs[0].type == HELLO and msgs[0].seq == 0
+        msgs = rd.read_until(lambda m: m.type == HELLO)   # heartbeats sent before it may come first
+        assert msgs[-1].seq == 0 and all(m.type == SENSORS for m in msgs[:-1])
         ser.write(motor(10, 50, 50))
-        err = rd.read_n(1)[0]
+        err = rd.read_n(1)[0]     # unlinked after the reset: no heartbeat, only the refusal
         assert err.type == ERROR and err.payload[0] == 4
         ser.close()
     finally:
@@ -262,17 +269,12 @@ def test_emulated_arduino_steps_the_plant_once_per_motor(elf):
         ser = open_serial(dev.port)
         rd = Reader(ser)
         ser.write(b"\x00" + hello_req(0))
-        while True:
-            m = rd.read_n(1)[0]
-            if m.type == HELLO and m.seq == 0 and rd.buf == b"":
-                break
+        rd.read_until(lambda m: m.type == HELLO and m.seq == 0 and rd.buf == b"")
         cmds = [(0, 0), (100, 100), (-100, 50), (200, -200)]
         reports = []
         for k, cmd in enumerate(cmds, start=1):
             ser.write(motor(k, *cmd))
-            m = rd.read_n(1)[0]
-            while not (m.type == SENSORS and m.sensors["ack"] == k):
-                m = rd.read_n(1)[0]
+            m = rd.read_until(lambda m: m.type == SENSORS and m.sensors["ack"] == k)[-1]
             reports.append(m.sensors["values"])
         ser.close()
     finally:
@@ -306,8 +308,7 @@ def test_emulated_arduino_real_time_mode_steps_every_dt(elf):
     try:
         ser = open_serial(dev.port)
         rd = Reader(ser, torn_start=True)
-        ser.write(b"\x00" + hello_req(0))
-        rd.read_until(lambda m: m.type == HELLO and m.seq == 0)
+        _link_free_running(ser, rd)
         ser.write(motor(1, 100, -100))
         rd.read_until(lambda m: m.type == SENSORS and m.sensors["ack"] == 1)
         steps0 = plant.steps

@@ -111,19 +111,16 @@ static void handle_frame(device *d, const uint8_t *body, uint8_t body_len, uint3
     }
     if (type == MSG_HELLO_REQ) {
         if (p[0] != PROTO_VERSION) {
-            /* another protocol: answer so the host can name both versions, and drop any link */
-            d->linked = 0;
-            stop_servos(d);
+            /* another protocol: answer so the host can name both versions; nothing changes */
             send_hello(d, now_ms);
             send_error(d, ERR_VERSION, p[0], now_ms);
             return;
         }
+        /* TIMEOUT and HOST_STOP stay until the next MOTOR, RX_ERROR until the next SENSORS */
         d->linked = 1;
         d->tx_seq = 0;
         d->rx_errors = 0;
-        d->rx_error_flag = 0;
         d->ack = 0;
-        d->timeout = d->host_stop = 0;
         d->wdt_reset = 0;
         stop_servos(d);
         send_hello(d, now_ms);

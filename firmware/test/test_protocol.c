@@ -223,13 +223,14 @@ static void test_device(void)
     v = PROTO_VERSION;
     send_to(&d, MSG_HELLO_REQ, 0, &v, 1, 1503);
     CHECK(last()->type == MSG_HELLO && last()->seq == 0, "HELLO seq restarts at 0");
-    CHECK(d.rx_errors == 0 && device_status(&d) == ST_LINKED, "link state %02x", device_status(&d));
+    CHECK(d.rx_errors == 0 && device_status(&d) == (ST_LINKED | ST_RX_ERROR), "link state %02x",
+          device_status(&d));
 
     /* MOTOR: SENSORS ack, mapping with the mirrored right servo */
     motor(&d, 5, 100, 50, 1600);
     msg *m = last();
     CHECK(m->type == MSG_SENSORS && m->seq == 1 && m->payload[0] == 5, "ack of MOTOR");
-    CHECK(m->payload[1] == (ST_LINKED | ST_DRIVING), "status %02x", m->payload[1]);
+    CHECK(m->payload[1] == (ST_LINKED | ST_DRIVING | ST_RX_ERROR), "status %02x", m->payload[1]);
     CHECK(m->payload[4] == 8 && proto_get_u16(m->payload + 5 + 2 * 7) == 703, "sensor values");
     CHECK(device_pulse_us(&d, 0) == 1600 && device_pulse_us(&d, 1) == 1450, "pulses %u %u",
           device_pulse_us(&d, 0), device_pulse_us(&d, 1));
@@ -316,6 +317,17 @@ static void test_device(void)
     motor(&d, 17, 0, 0, 2207);
     refuse_send = 0;
     CHECK(d.tx_seq == seq_before && d.tx_dropped == 1, "dropped frame accounted");
+
+    /* a HELLO_REQ of another version while linked and driving changes nothing */
+    motor(&d, 18, 30, 30, 2209);
+    v = 9;
+    send_to(&d, MSG_HELLO_REQ, 19, &v, 1, 2210);
+    CHECK(d.linked && d.driving && device_pulse_us(&d, 0) == 1580, "wrong version left the link alone");
+    /* a good HELLO_REQ restarts the link: stopped, seq 0, ack 0 */
+    v = PROTO_VERSION;
+    send_to(&d, MSG_HELLO_REQ, 20, &v, 1, 2211);
+    CHECK(d.linked && !d.driving && d.ack == 0 && last()->seq == 0 && device_pulse_us(&d, 0) == 1550,
+          "re-link stops the servos");
 
     /* rx_errors saturate */
     d.rx_errors = 0xFFFE;
