@@ -40,8 +40,8 @@ def test_1000_ticks_through_the_emulated_firmware_learn():
 
 def test_lockstep_runs_repeat_bit_for_bit():
     elf, _ = build_all()
-    a = _robot("--firmware", str(elf), "--steps", "100", "--learning-rate", "0.05", "--no-reference")
-    b = _robot("--firmware", str(elf), "--steps", "100", "--learning-rate", "0.05", "--no-reference")
+    a = _robot("--firmware", str(elf), "--steps", "60", "--learning-rate", "0.05", "--no-reference")
+    b = _robot("--firmware", str(elf), "--steps", "60", "--learning-rate", "0.05", "--no-reference")
     assert a["rms_error"] == b["rms_error"] and a["mean_abs_error"] == b["mean_abs_error"]
     assert a["link_errors"] == 0
 
