@@ -4,6 +4,7 @@
 #   make firmware         only the AVR build (needs gcc-avr, avr-libc)
 #   make check            host tests: vectors, device logic, fuzz (ASan+UBSan when available)
 #   make harness          simavr harness build/simharness (needs libsimavr-dev, libsimavrparts1)
+#   make hangtest         a test ELF that hangs at the first STOP (for the watchdog test)
 #   make upload PORT=/dev/ttyUSB0   flash a Nano with avrdude (old bootloader: BAUD=57600)
 #
 # Everything is written to build/ (or BUILD=...).
@@ -42,14 +43,20 @@ FW_HDR := src/device.h src/proto.h
 ELF := $(BUILD)/$(NAME).elf
 HEX := $(BUILD)/$(NAME).hex
 
-.PHONY: all firmware size check host harness upload clean
+.PHONY: all firmware size check host harness hangtest upload clean
 
-all: firmware host harness
+all: firmware host harness hangtest
 
 firmware: $(HEX) size
 
 $(ELF): $(FW_SRC) $(FW_HDR) | $(BUILD)
 	$(AVR_CC) $(AVR_CFLAGS) $(AVR_LDFLAGS) $(FW_SRC) -o $@
+
+# A test build whose main loop hangs at the first STOP (the watchdog test); never flash it.
+hangtest: $(BUILD)/$(NAME)_hangtest.elf
+
+$(BUILD)/$(NAME)_hangtest.elf: $(FW_SRC) $(FW_HDR) | $(BUILD)
+	$(AVR_CC) $(AVR_CFLAGS) -DFW_TEST_HANG $(AVR_LDFLAGS) $(FW_SRC) -o $@
 
 $(HEX): $(ELF)
 	$(AVR_OBJCOPY) -O ihex -R .eeprom $< $@

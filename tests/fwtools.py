@@ -20,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FIRMWARE = ROOT / "firmware"
 BUILD = FIRMWARE / "build"
 ELF = BUILD / "rtcldl_nano.elf"
+HANG_ELF = BUILD / "rtcldl_nano_hangtest.elf"   # main loop hangs at the first STOP
 HARNESS = BUILD / "simharness"
 VECTORS = FIRMWARE / "protocol_vectors.txt"
 

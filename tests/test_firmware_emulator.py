@@ -16,6 +16,11 @@ from fwtools import (
 )
 from rtcldl.robot.emulator import EmulatedArduino, Harness
 
+
+def frame_stop(seq: int) -> bytes:
+    from fwtools import STOP, frame
+    return frame(STOP, seq)
+
 ST_LINKED, ST_DRIVING, ST_TIMEOUT, ST_RX_ERROR = 0x01, 0x02, 0x04, 0x20
 FRAME_CYCLES = 20_000 * CYCLES_PER_US
 MS = 1000 * CYCLES_PER_US
@@ -196,6 +201,44 @@ def test_command_timeout_stops_servos_within_250ms(rig_factory):
     # the next MOTOR drives again and clears TIMEOUT
     _, _, (rep,) = r.send(motor(2, 10, 10), 1)
     assert rep.sensors["status"] & (ST_DRIVING | ST_TIMEOUT) == ST_DRIVING
+
+
+def test_watchdog_resets_a_hung_firmware(elf):
+    """The hang-test build stops its main loop at the first STOP (interrupts still running)."""
+    from fwtools import HANG_ELF, make
+    make("hangtest")
+    r = Rig(HANG_ELF, 10)
+    try:
+        r.link()
+        r.send(motor(1, 100, 100), 1)
+        rx, _, _ = r.send(frame_stop(2))
+        t_hang = int(rx[-1][0])
+        msgs = []
+        for _ in range(40):      # 400 ms of emulated time in 10 ms windows
+            msgs += r.send(b"\x00")[2]
+        msgs += r.rd.read_all(0.3)
+        cycle, boots = r.h.time()
+        assert boots == 1
+        banner = [m for m in msgs if m.type == HELLO]
+        assert len(banner) == 1 and banner[0].seq == 0           # it booted again
+        # WDTO_250MS is 32768 cycles of the 128 kHz watchdog oscillator, 256 ms nominal (the real
+        # oscillator varies by about 10 %); the last feed came at most ~1 ms before the hang
+        t_reset = (r.h.last_boot - t_hang) / MS
+        assert 254 <= t_reset <= 258, t_reset
+        # the servos: stop pulses after the STOP and from the new boot, never a driving pulse
+        pulses = r.h.pulses(40)
+        for pin in (0, 1):
+            after = [w / CYCLES_PER_US for s, w in pulses[pin] if s > t_hang + 1 * MS]
+            assert after and all(abs(w - 1500) <= 10 for w in after), after
+            assert any(s > r.h.last_boot for s, _ in pulses[pin])
+        # relink: the first report says why the firmware restarted, the next one no longer
+        _, _, (hello,) = r.send(hello_req(0), 1)
+        _, _, (rep,) = r.send(motor(3, 0, 0), 1)
+        assert rep.sensors["status"] & 0x10                      # WDT_RESET
+        _, _, (rep,) = r.send(motor(4, 0, 0), 1)
+        assert not rep.sensors["status"] & 0x10
+    finally:
+        r.close()
 
 
 def test_garbage_causes_no_reset_and_the_link_resynchronises(elf):

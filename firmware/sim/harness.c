@@ -29,7 +29,8 @@
  *   adc V0 [V1 .. V7]  raw ADC counts 0..1023 for A0.. (converted to millivolts for simavr)
  *   go                 continue after @tick
  *   until CYCLE        (free) print "@at CYCLE" once emulated time reaches CYCLE
- *   time               print "@time CYCLE BOOTS"
+ *   time               print "@time CYCLE BOOTS LAST_BOOT_CYCLE" (BOOTS: resets the firmware
+ *                      did itself, e.g. the watchdog's; not counting "reset")
  *   pulses N           the last N pulses of each servo pin: "@pulse PIN START WIDTH" lines, "@end"
  *   reset              reset the MCU (as the Nano's DTR auto-reset does); "@reset CYCLE"
  *   quit               stop; "@bye"   (stdin EOF and SIGTERM also stop)
@@ -124,6 +125,7 @@ static pin_log pins[2];   /* 0: PB1 = D9 left, 1: PB2 = D10 right */
 static avr_cycle_count_t until_cycle;
 static int until_armed;
 static unsigned long boots;
+static avr_cycle_count_t last_boot;
 static struct timespec wall0;
 static avr_cycle_count_t pace_cycle0;
 
@@ -377,7 +379,7 @@ static void command(char *line)
         if (until_cycle > avr->cycle)
             avr_cycle_timer_register(avr, until_cycle - avr->cycle, wake_cb, (void *)2);
     } else if (!strcmp(cmd, "time")) {
-        out("time %llu %lu", (unsigned long long)avr->cycle, boots);
+        out("time %llu %lu %llu", (unsigned long long)avr->cycle, boots, (unsigned long long)last_boot);
     } else if (!strcmp(cmd, "pulses")) {
         char *tok = strtok(NULL, " \t\r\n");
         unsigned n = tok ? (unsigned)strtoul(tok, NULL, 10) : 8;
@@ -604,8 +606,10 @@ int main(int argc, char **argv)
             while (avr->cycle < end && may_run()) {
                 uint16_t pc_before = (uint16_t)avr->pc;
                 int st = avr_run(avr);
-                if (avr->pc == 0 && pc_before != 0)
+                if (avr->pc == 0 && pc_before != 0) {
                     boots++;
+                    last_boot = avr->cycle;
+                }
                 if (st == cpu_Crashed || st == cpu_Done) {
                     out("crash %llu %u", (unsigned long long)avr->cycle, (unsigned)avr->pc);
                     quitting = 1;

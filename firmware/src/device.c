@@ -47,6 +47,7 @@ static void send_sensors(device *d, uint32_t now_ms)
     for (uint8_t i = 0; i < d->n_sensors; i++)
         proto_put_u16(p + 5 + 2 * i, d->sensor(d->ctx, i, d->average));
     d->rx_error_flag = 0;
+    d->wdt_reset = 0;   /* reported once (PROTOCOL.md) */
     send_msg(d, MSG_SENSORS, p, (uint8_t)(5 + 2 * d->n_sensors), now_ms);
 }
 
@@ -116,12 +117,12 @@ static void handle_frame(device *d, const uint8_t *body, uint8_t body_len, uint3
             send_error(d, ERR_VERSION, p[0], now_ms);
             return;
         }
-        /* TIMEOUT and HOST_STOP stay until the next MOTOR, RX_ERROR until the next SENSORS */
+        /* TIMEOUT and HOST_STOP stay until the next MOTOR, RX_ERROR and WDT_RESET until the next
+         * SENSORS has carried them */
         d->linked = 1;
         d->tx_seq = 0;
         d->rx_errors = 0;
         d->ack = 0;
-        d->wdt_reset = 0;
         stop_servos(d);
         send_hello(d, now_ms);
         return;

@@ -267,6 +267,12 @@ int main(void)
             }
             if ((uint32_t)(now - beat_ms) < 100)
                 wdt_reset();
+#ifdef FW_TEST_HANG
+            /* test build only (make hangtest): the main loop hangs at the first STOP, with the
+             * interrupts still running, so that the tests see the watchdog reset the firmware */
+            if (dev.host_stop)
+                for (;;) {}
+#endif
         }
 
         cli();

@@ -219,23 +219,25 @@ static void test_device(void)
         device_rx_byte(&d, junk[i], 1502);
     CHECK(d.rx_errors == 1, "junk counted");
 
-    /* good HELLO_REQ: HELLO with seq 0, link up, WDT_RESET cleared */
+    /* good HELLO_REQ: HELLO with seq 0, link up; WDT_RESET waits for the first SENSORS */
     v = PROTO_VERSION;
     send_to(&d, MSG_HELLO_REQ, 0, &v, 1, 1503);
     CHECK(last()->type == MSG_HELLO && last()->seq == 0, "HELLO seq restarts at 0");
-    CHECK(d.rx_errors == 0 && device_status(&d) == (ST_LINKED | ST_RX_ERROR), "link state %02x",
-          device_status(&d));
+    CHECK(d.rx_errors == 0 && device_status(&d) == (ST_LINKED | ST_RX_ERROR | ST_WDT_RESET),
+          "link state %02x", device_status(&d));
 
     /* MOTOR: SENSORS ack, mapping with the mirrored right servo */
     motor(&d, 5, 100, 50, 1600);
     msg *m = last();
     CHECK(m->type == MSG_SENSORS && m->seq == 1 && m->payload[0] == 5, "ack of MOTOR");
-    CHECK(m->payload[1] == (ST_LINKED | ST_DRIVING | ST_RX_ERROR), "status %02x", m->payload[1]);
+    CHECK(m->payload[1] == (ST_LINKED | ST_DRIVING | ST_RX_ERROR | ST_WDT_RESET), "status %02x",
+          m->payload[1]);
     CHECK(m->payload[4] == 8 && proto_get_u16(m->payload + 5 + 2 * 7) == 703, "sensor values");
     CHECK(device_pulse_us(&d, 0) == 1600 && device_pulse_us(&d, 1) == 1450, "pulses %u %u",
           device_pulse_us(&d, 0), device_pulse_us(&d, 1));
-    /* clamping of offsets (±200) and of pulses (1300..1700) */
+    /* clamping of offsets (±200) and of pulses (1300..1700); WDT_RESET was reported once */
     motor(&d, 6, 32767, -32768, 1610);
+    CHECK(last()->payload[1] == (ST_LINKED | ST_DRIVING), "flags reported once: %02x", last()->payload[1]);
     CHECK(device_pulse_us(&d, 0) == 1700 && device_pulse_us(&d, 1) == 1700, "clamped offsets");
 
     /* CONFIG: out of range refused (nothing changes), in range applied */

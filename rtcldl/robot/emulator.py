@@ -128,6 +128,7 @@ class Harness:
         self.timeout = float(timeout)
         self.port: str | None = None
         self.frequency: int = 0
+        self.last_boot: int = 0   # cycle of the last such reset (after `time`)
         self._proc: subprocess.Popen[str] | None = None
         self._reader: threading.Thread | None = None
         self._cond = threading.Condition()
@@ -254,9 +255,10 @@ class Harness:
         self.send("adc " + " ".join(str(v) for v in values))
 
     def time(self) -> tuple[int, int]:
-        """(emulated cycle, unexpected resets since load)."""
+        """(emulated cycle, resets the firmware did itself since load, e.g. the watchdog's)."""
         self.send("time")
         f = self.wait("time")
+        self.last_boot = int(f[2])
         return int(f[0]), int(f[1])
 
     def until(self, cycle: int, timeout: float | None = None) -> int:
