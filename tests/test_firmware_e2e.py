@@ -44,13 +44,3 @@ def test_lockstep_runs_repeat_bit_for_bit():
     b = _robot("--firmware", str(elf), "--steps", "60", "--learning-rate", "0.05", "--no-reference")
     assert a["rms_error"] == b["rms_error"] and a["mean_abs_error"] == b["mean_abs_error"]
     assert a["link_errors"] == 0
-
-
-def test_a_file_that_is_not_firmware_is_refused(tmp_path):
-    build_all()
-    bogus = tmp_path / "not.elf"
-    bogus.write_bytes(b"not an ELF")
-    proc = subprocess.run([sys.executable, "-m", "rtcldl.cli", "robot", "--sim", "--firmware", str(bogus),
-                           "--steps", "5", "--json"], capture_output=True, text=True, timeout=120, cwd=ROOT)
-    assert proc.returncode != 0
-    assert "cannot read" in proc.stderr

@@ -340,6 +340,16 @@ def test_bad_arguments(elf, tmp_path):
     plant.dt = 0.01
     with pytest.raises(ValueError, match="plant.dt"):
         EmulatedArduino(elf, plant)
+    plant.dt, plant.n_sensors = 1 / 30, 9
+    with pytest.raises(ValueError, match="n_sensors"):
+        EmulatedArduino(elf, plant)
+    # a file that is not firmware: the harness says so, as an OSError (like a port that will not open)
+    bogus = tmp_path / "not.elf"
+    bogus.write_bytes(b"not an ELF")
+    dev = EmulatedArduino(bogus, _RecordingPlant())
+    with pytest.raises(OSError, match="cannot read"):
+        dev.start()
+    dev.close()
 
 
 def test_emulated_arduino_real_time_mode_steps_every_dt(elf):
