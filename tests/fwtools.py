@@ -151,7 +151,8 @@ class Reader:
     def __init__(self, ser, torn_start: bool = False) -> None:
         self.ser = ser
         self.buf = bytearray()
-        # opening a port flushes its input, so the first frame may arrive torn: allow that once
+        # opening a port flushes its input, and a reset can cut a frame short, so the next frame
+        # may arrive torn: allow that once (the firmware's lone 0x00 before its banner ends it)
         self.torn_start = torn_start
 
     def read_all(self, wall_timeout: float = 0.3) -> list[Msg]:

@@ -85,6 +85,10 @@ void device_init(device *d, device_send_fn send, device_sensor_fn sensor, void *
     d->send = send;
     d->sensor = sensor;
     d->ctx = ctx;
+    /* a lone delimiter first: a reset in the middle of a frame leaves the host holding its start,
+     * which would otherwise swallow the banner */
+    static const uint8_t zero = 0;
+    d->send(d->ctx, &zero, 1);
     send_hello(d, now_ms);
 }
 

@@ -58,7 +58,8 @@ struct device {
     void *ctx;
 };
 
-/* Power-up state; sends the start-up HELLO. wdt_reset: the last reset was the watchdog's. */
+/* Power-up state; sends a lone 0x00 and the start-up HELLO. wdt_reset: the last reset was the
+ * watchdog's. */
 void device_init(device *d, device_send_fn send, device_sensor_fn sensor, void *ctx,
                  uint8_t wdt_reset, uint32_t now_ms);
 

@@ -67,6 +67,8 @@ static uint32_t dev_frames_out;
 static uint8_t dev_send(void *ctx, const uint8_t *f, uint8_t n)
 {
     (void)ctx;
+    if (n == 1 && f[0] == 0)
+        return 1;   /* the lone delimiter before the start-up HELLO */
     if (n < 2 || n > PROTO_MAX_FRAME || f[n - 1] != 0 || memchr(f, 0, n - 1) != NULL) {
         fprintf(stderr, "device sent a malformed frame\n");
         exit(1);

@@ -137,12 +137,17 @@ static msg sent[256];
 static int n_sent;
 static uint16_t sensor_value[8];
 static int refuse_send;
+static int n_zero;
 
 static uint8_t capture(void *ctx, const uint8_t *frame, uint8_t len)
 {
     (void)ctx;
     if (refuse_send)
         return 0;
+    if (len == 1 && frame[0] == 0) {   /* a lone delimiter (before the start-up HELLO) */
+        n_zero++;
+        return 1;
+    }
     proto_rx rx;
     proto_rx_init(&rx);
     proto_rx_result r = RX_NONE;
@@ -193,7 +198,8 @@ static void test_device(void)
     for (int i = 0; i < 8; i++)
         sensor_value[i] = (uint16_t)(100 * i + 3);
     device_init(&d, capture, fake_sensor, NULL, 1, 1000);
-    CHECK(n_sent == 1 && sent[0].type == MSG_HELLO && sent[0].seq == 0, "start-up HELLO");
+    CHECK(n_sent == 1 && sent[0].type == MSG_HELLO && sent[0].seq == 0 && n_zero == 1,
+          "start-up: a lone delimiter, then HELLO");
     CHECK(sent[0].payload[0] == PROTO_VERSION && sent[0].payload[4] == 8 && sent[0].payload[5] == 100,
           "HELLO fields");
     CHECK(device_pulse_us(&d, 0) == 1500 && device_pulse_us(&d, 1) == 1500, "stopped at power-up");
