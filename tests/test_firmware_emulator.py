@@ -51,12 +51,18 @@ class Rig:
         return t
 
     def send(self, data: bytes, n_frames: int = 0):
-        """Write `data`, step every window it opens, return (rx events, ticks, frames read)."""
+        """Write whole frames, step every window they open (one per non-empty frame), return
+        (rx events, ticks, frames read)."""
         self.ser.write(data)
-        ticks = [self.tick() for _ in range(data.count(0))]
+        ticks = [self.tick() for seg in data.split(b"\x00")[:-1] if seg]
         rx = self.h.drain("rx")
         frames = self.rd.read_n(n_frames) if n_frames else []
         return rx, ticks, frames
+
+    def run(self, ms: float):
+        """Let `ms` of emulated time pass with no host bytes; return the frames it released."""
+        self.h.run(ms * 1000)
+        return self.rd.read_all(0.05)
 
     def link(self):
         banner = self.rd.read_n(1)[0]
@@ -137,7 +143,7 @@ def test_motor_commands_give_pulse_widths_within_10us(rig_factory):
         rx, (tick,), (rep,) = r.send(motor(seq, *cmd), 1)
         assert rep.sensors["ack"] == seq and rep.sensors["status"] & ST_DRIVING
         t_cmd = int(rx[-1][0])
-        r.send(b"\x00")       # one more window: more pulses at the new width (MOTOR < 200 ms ago)
+        r.run(45)             # more pulses at the new width (the MOTOR < 200 ms ago)
         want = _expected(trim, cmd)
         pulses = r.h.pulses(8)
         for pin in (0, 1):
@@ -164,7 +170,7 @@ def test_injected_sensor_values_arrive_in_reports(rig_factory):
     assert rep.sensors["values"] == first
     second = [1023 - v for v in first]
     r.h.set_adc(second)
-    r.send(b"\x00")          # a window in which the firmware samples the new values
+    r.run(30)                # the firmware samples the new values
     _, _, (rep,) = r.send(motor(2, 0, 0), 1)
     assert rep.sensors["values"] == second
     # fewer sensors, no averaging
@@ -183,8 +189,8 @@ def test_command_timeout_stops_servos_within_250ms(rig_factory):
     rx, _, (rep,) = r.send(motor(1, 150, 150), 1)
     t_cmd = int(rx[-1][0])
     reports = []
-    for _ in range(32):      # 32 lone zeros: 32 windows of 10 ms, no MOTOR
-        reports += r.send(b"\x00")[2]
+    for _ in range(32):      # 320 ms without a MOTOR, in steps of 10 ms
+        reports += r.run(10)
     reports += r.rd.read_all(0.2)
     pulses = r.h.pulses(40)
     for pin, driving in ((0, 1650), (1, 1350)):
@@ -214,8 +220,8 @@ def test_watchdog_resets_a_hung_firmware(elf):
         rx, _, _ = r.send(frame_stop(2))
         t_hang = int(rx[-1][0])
         msgs = []
-        for _ in range(40):      # 400 ms of emulated time in 10 ms windows
-            msgs += r.send(b"\x00")[2]
+        for _ in range(40):      # 400 ms of emulated time in steps of 10 ms
+            msgs += r.run(10)
         msgs += r.rd.read_all(0.3)
         cycle, boots = r.h.time()
         assert boots == 1

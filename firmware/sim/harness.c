@@ -13,7 +13,8 @@
  *   free (default): the AVR runs continuously, paced to FACTOR x real time (--pace; 0 = as
  *     fast as it goes). Host bytes are fed as they arrive.
  *   lockstep (--lockstep W[:T]): emulated time moves only while host bytes are being fed, and
- *     for W us after each host frame's delimiter (the "window"). The firmware's output during a
+ *     for W us after the delimiter of each non-empty host frame (the "window"; a lone 0x00 opens
+ *     none), or on "run". The firmware's output during a
  *     window is held back. T us into the window (default T = W) the harness prints @tick (with
  *     the pulses measured so far) and waits for "go" (new ADC values come before it); it then
  *     runs the rest of the window and releases the output. Emulated time is thus a function of
@@ -29,6 +30,8 @@
  *   adc V0 [V1 .. V7]  raw ADC counts 0..1023 for A0.. (converted to millivolts for simavr)
  *   go                 continue after @tick
  *   until CYCLE        (free) print "@at CYCLE" once emulated time reaches CYCLE
+ *   run US             (lockstep, between windows) run US of emulated time, output held until
+ *                      the end, then "@ran CYCLE"
  *   time               print "@time CYCLE BOOTS LAST_BOOT_CYCLE" (BOOTS: resets the firmware
  *                      did itself, e.g. the watchdog's; not counting "reset")
  *   pulses N           the last N pulses of each servo pin: "@pulse PIN START WIDTH" lines, "@end"
@@ -92,6 +95,7 @@ static struct timespec idle_since;
 static avr_cycle_count_t period_cycles; /* free mode: @tick every period (0: none) */
 static avr_cycle_count_t period_next;
 static int period_wait;                 /* free mode: stopped at a period tick until "go" */
+static int run_pending;                 /* lockstep: a "run" command is being executed */
 
 /* host -> AVR gate */
 #define GATE_SIZE 8192
@@ -198,7 +202,7 @@ static void frame_done(avr_cycle_count_t when, proto_rx_result r)
     }
     out("rx %llu %s %d %d %u", (unsigned long long)when, rx_name(r), type, seq, sniff_len);
     sniff_len = 0;
-    if (mode == MODE_LOCKSTEP) {
+    if (mode == MODE_LOCKSTEP && r != RX_NONE) {   /* an empty frame gives the firmware nothing to do */
         win_result = rx_name(r);
         win_type = type;
         win_seq = seq;
@@ -368,6 +372,18 @@ static void command(char *line)
             ls_state = LS_IDLE;
             release_output();
         }
+    } else if (!strcmp(cmd, "run")) {
+        char *tok = strtok(NULL, " \t\r\n");
+        double us = tok ? atof(tok) : 0;
+        if (mode != MODE_LOCKSTEP || ls_state != LS_IDLE || feed_armed || us <= 0) {
+            out("error run US needs lockstep, no window and no host bytes on the wire");
+            return;
+        }
+        avr_cycle_count_t n = (avr_cycle_count_t)(us * 1e-6 * avr->frequency);
+        window_end = avr->cycle + n;
+        ls_state = LS_SETTLE;   /* output held until the end, like a window */
+        run_pending = 1;
+        avr_cycle_timer_register(avr, n, wake_cb, (void *)1);
     } else if (!strcmp(cmd, "until")) {
         char *tok = strtok(NULL, " \t\r\n");
         if (!tok || mode != MODE_FREE) {
@@ -622,6 +638,10 @@ int main(int argc, char **argv)
             if (mode == MODE_LOCKSTEP && ls_state == LS_SETTLE && avr->cycle >= window_end) {
                 ls_state = LS_IDLE;
                 release_output();
+                if (run_pending) {
+                    run_pending = 0;
+                    out("ran %llu", (unsigned long long)avr->cycle);
+                }
             }
             if (mode == MODE_LOCKSTEP && ls_state == LS_WINDOW && avr->cycle >= window_tick) {
                 long long ls, lw, rs, rw;

@@ -6,12 +6,12 @@ loop opens with pyserial exactly like a real ``/dev/ttyUSB0``. The emulated serv
 simulated plant and the plant's light sensors come back as ADC inputs.
 
 Time. The harness runs in lockstep: emulated time moves only while host bytes are on the emulated
-wire (one byte per UART byte time) and for one world step ``plant.dt`` after each host frame (the
-"window"); the firmware's answers are held until the window has ended. 22 ms into the window of a
-``MOTOR`` (one whole 20 ms servo frame after the command) the world takes one step with the servo
+wire (one byte per UART byte time) and for one world step ``plant.dt`` after each non-empty host
+frame (the "window"); the firmware's answers are held until the window has ended. 24 ms into the window of a
+``MOTOR`` (a whole 20 ms servo frame after the command was handled) the world takes one step with the servo
 pulses the firmware produced: ``plant.set_pulses(left_us, right_us)``, ``plant.advance()``, and
 ``plant.sensor_counts()`` becomes the new ADC input, which the firmware samples for the rest of the
-window (``dt - 22`` ms, 11 ms at 30 Hz: five rounds of its A0..A7 scan, more than the default
+window (``dt - 24`` ms, 9.3 ms at 30 Hz: 4.7 rounds of its A0..A7 scan, enough for the default
 ``average`` of 4). So one ``MOTOR`` is one
 world step of ``dt``, like the Python model of the Arduino, and the emulated time is a function of
 the host's byte stream alone: the run does not depend on how fast this machine is. The ``SENSORS``
@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 MOTOR_TYPE = 0x02
-_TICK_S = 0.022         # one whole 20 ms servo frame (and its pulse) after the command
+_TICK_S = 0.024         # a whole 20 ms servo frame (pulse up to 1.7 ms) after the command is handled
 _MIN_WINDOW_S = 0.025   # and at least 3 ms of sampling after the world step
 _IDLE_RUN_MS = 250.0   # below the host's 300 ms link supervision
 
@@ -276,6 +276,13 @@ class Harness:
             out[int(f[0])].append((int(f[1]), int(f[2])))
         return out
 
+    def run(self, us: float) -> int:
+        """Lockstep, between windows: run `us` µs of emulated time; returns the cycle reached."""
+        if not us > 0:
+            raise ValueError(f"us must be > 0, got {us}")
+        self.send(f"run {us:.3f}")
+        return int(self.wait("ran")[0])
+
     def reset(self) -> int:
         """Reset the MCU as the Nano's DTR line does; returns the cycle."""
         self.send("reset")
@@ -378,8 +385,11 @@ class EmulatedArduino:
                 ls, lw, rs, rw = (int(x) for x in f[4:8])
                 step = (result == "period") or (result == "frame" and ftype == MOTOR_TYPE)
                 if step and lw > 0 and rw > 0:
-                    if result == "frame" and min(ls, rs) < cycle - h.tick_us * h.frequency / 1e6:
-                        self.stale_pulses += 1
+                    if result == "frame":
+                        # a pulse that began within 1 ms of the command may have the old width
+                        window_start = cycle - h.tick_us * h.frequency / 1e6
+                        if min(ls, rs) < window_start + h.frequency / 1000:
+                            self.stale_pulses += 1
                     left, right = h.us(lw), h.us(rw)
                     self.last_pulses_us = (left, right)
                     self.plant.set_pulses(left, right)
