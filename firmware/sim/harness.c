@@ -19,7 +19,8 @@
  *     the pulses measured so far) and waits for "go" (new ADC values come before it); it then
  *     runs the rest of the window and releases the output. Emulated time is thus a function of
  *     the host's byte stream alone, whatever the wall clock does.
- *     --idle-run MS: when nothing has happened for MS ms of wall time between windows, the
+ *     --idle-run MS: when nothing has happened for MS ms of wall time between windows (counted
+ *     only once the host has sent a frame, so that a host still starting up changes nothing), the
  *     firmware runs at real time (heartbeats, command timeout) until the host sends again; this
  *     moves the firmware's clock, never a window. Off unless given.
  *   --period US (free mode): every US of emulated time the harness stops, prints @tick (RESULT
@@ -91,6 +92,7 @@ static avr_cycle_count_t window_cycles, tick_cycles;   /* window length, @tick p
 static avr_cycle_count_t window_end, window_tick;
 static double idle_run_s = -1;          /* lockstep: run at real time after this long idle (<0: never) */
 static int idle_running;
+static int host_spoke;                  /* a non-empty host frame was fed: idle running is armed */
 static struct timespec idle_since;
 static avr_cycle_count_t period_cycles; /* free mode: @tick every period (0: none) */
 static avr_cycle_count_t period_next;
@@ -203,6 +205,7 @@ static void frame_done(avr_cycle_count_t when, proto_rx_result r)
     out("rx %llu %s %d %d %u", (unsigned long long)when, rx_name(r), type, seq, sniff_len);
     sniff_len = 0;
     if (mode == MODE_LOCKSTEP && r != RX_NONE) {   /* an empty frame gives the firmware nothing to do */
+        host_spoke = 1;
         win_result = rx_name(r);
         win_type = type;
         win_seq = seq;
@@ -488,7 +491,7 @@ static void pace_wait(void)
  * time (heartbeats, timeouts) until the host sends again; windows are unaffected */
 static void idle_check(void)
 {
-    if (mode != MODE_LOCKSTEP || !started || idle_run_s < 0)
+    if (mode != MODE_LOCKSTEP || !started || idle_run_s < 0 || !host_spoke)
         return;
     if (ls_state != LS_IDLE || feed_armed) {
         idle_running = 0;

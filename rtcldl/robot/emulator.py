@@ -14,7 +14,8 @@ the firmware samples for the rest of the window (9.3 ms at 30 Hz: 4.7 rounds of 
 for the default ``average`` of 4). One ``MOTOR`` is one world step, and emulated time depends on
 the host's bytes alone, not on this machine's speed. The ``SENSORS`` acknowledging a ``MOTOR`` is
 sent when it arrives, so it reports the world before the step, as the real firmware must. If the
-host sends nothing for 250 ms of wall time (a stall; the loop sends every few ms) the firmware runs
+host, once it has sent a frame, sends nothing for 250 ms of wall time (a stall; the loop sends
+every few ms) the firmware runs
 at real time until it does: heartbeats satisfy the host's 300 ms link supervision and the command
 timeout stops the servos, as on a board. That moves the firmware's clock, never a world step, but
 such a run no longer repeats bit for bit; without a stall it does.
