@@ -15,9 +15,8 @@ for the default ``average`` of 4). One ``MOTOR`` is one world step, and emulated
 the host's bytes alone, not on this machine's speed. The ``SENSORS`` acknowledging a ``MOTOR`` is
 sent when it arrives, so it reports the world before the step, as the real firmware must. If the
 host, once it has sent a frame, sends nothing for 250 ms of wall time (a stall; the loop sends
-every few ms) the firmware runs
-at real time until it does: heartbeats satisfy the host's 300 ms link supervision and the command
-timeout stops the servos, as on a board. That moves the firmware's clock, never a world step, but
+every few ms) the firmware runs at real time until it does: heartbeats satisfy the host's 300 ms
+link supervision and the command timeout stops the servos, as on a board. That moves the firmware's clock, never a world step, but
 such a run no longer repeats bit for bit; without a stall it does.
 
 ``lockstep=False`` (``--rate`` > 0): the emulator runs paced to real time and the world steps every
