@@ -152,6 +152,7 @@ class SimulatedArduino:
             self._rx_error_flag = False
         vals = (self.plant.sensor_counts() if counts is None else counts)[:self.n_report]
         self._send(P.sensors(self._next_seq(), self.ack, st, self.rx_errors, vals))
+        self.status &= ~P.ST_WDT_RESET  # reported once (PROTOCOL.md)
 
     def _stop_servos(self) -> None:
         self.plant.set_pulses(STOP_PULSE_US + self.trims[0], STOP_PULSE_US + self.trims[1])
@@ -173,7 +174,7 @@ class SimulatedArduino:
                 self._send(P.error(self._next_seq(), P.ERR_VERSION, f.payload[0]))
                 return
             self.linked, self.seq, self.rx_errors, self.ack = True, 0, 0, 0
-            self.status &= ~(P.ST_WDT_RESET | P.ST_TIMEOUT)
+            # PROTOCOL.md: WDT_RESET stays until a SENSORS has carried it, TIMEOUT until a MOTOR
             self._stop_servos()
             self._send(P.hello(self._next_seq(), self.protocol, FIRMWARE_VERSION,
                                self.plant.n_sensors, self.report_period_ms))
