@@ -1,0 +1,87 @@
+"""The cases of the golden-output test (``tests/test_golden.py``).
+
+Each case builds one of the paper's two nets (simulation: 8 x 5 filters ->
+[12, 6, 1]; robot: 48 x 5 filters -> 11 hidden layers of 11 -> 3 with
+``c = [1, 3, 5]``), feeds it 1000 ticks of seeded random predictors and
+errors with learning on, and records ``A_P`` and the final learner state.
+``python tests/golden_cases.py`` rewrote ``tests/data/golden.npz``; it was run
+once, on the code before the layout refactor, and must not be re-run to make
+a failing golden test pass.
+"""
+from __future__ import annotations
+
+import hashlib
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import rtcldl
+
+T = 1000
+NETS = {
+    # name: (channels, filters, min_period, max_period, layers, output weights, eta)
+    "sim": (8, 5, 3, 10, [12, 6, 1], [1.0], 0.05),
+    "robot": (48, 5, 5, 10, [11] * 11 + [3], [1.0, 3.0, 5.0], 0.02),
+}
+# (net, lag, propagation, driver, bias, error filter)
+CASES = [(net, lag, prop, "step", False, False)
+         for net in NETS for lag in (1, 0) for prop in ("backprop", "local")]
+CASES += [("robot", 1, "backprop", "run_vec", True, True),
+          ("sim", 0, "backprop", "run", True, True)]
+EF = ([0.5, 0.3], [1.0, -0.4])
+
+
+def case_name(case) -> str:
+    net, lag, prop, driver, bias, ef = case
+    return f"{net}_lag{lag}_{prop}_{driver}" + ("_bias" if bias else "") + ("_ef" if ef else "")
+
+
+def build(case) -> rtcldl.ClosedLoopLearner:
+    net, lag, prop, driver, bias, ef = case
+    m, k, tmin, tmax, layers, c, eta = NETS[net]
+    bank = rtcldl.FilterBank(m, k, tmin, tmax, q=0.51)
+    nw = rtcldl.Network(bank.n_outputs, layers, activation="tanh", learning_rate=eta, seed=3,
+                        init="uniform_symmetric", propagation=prop, bias=bias,
+                        bias_learning_rate=eta / 2 if bias else 0.0)
+    return rtcldl.ClosedLoopLearner(bank, nw, output_weights=c, lag=lag,
+                                    error_filter=EF if ef else None)
+
+
+def drive(case, learner) -> np.ndarray:
+    net, lag, prop, driver, bias, ef = case
+    m, n_out = NETS[net][0], NETS[net][4][-1]
+    rng = np.random.default_rng(11)
+    P = 0.3 * rng.normal(size=(T, m))
+    if driver == "run_vec":
+        return learner.run(P, 0.1 * rng.normal(size=(T, n_out)))
+    E = 0.1 * rng.normal(size=T)
+    if driver == "run":
+        return learner.run(P, E)
+    return np.array([learner.step(P[t], float(E[t])) for t in range(T)])
+
+
+def digest(a: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(a, dtype=np.float64).tobytes()).hexdigest()
+
+
+def record(path: Path) -> None:
+    arrays = {}
+    for case in CASES:
+        name = case_name(case)
+        learner = build(case)
+        arrays[f"{name}/A_P"] = drive(case, learner)
+        arrays[f"{name}/state_sha256"] = np.array(digest(learner.kernel_args[0]))
+        arrays[f"{name}/weights_sha256"] = np.array(
+            [digest(w) for w in learner.network.weights])
+        if case[0] == "sim":
+            for l, w in enumerate(learner.network.weights):
+                arrays[f"{name}/W{l}"] = w
+        if case == CASES[0]:
+            learner.save(path.parent / "golden_sim_learner.npz")
+    np.savez_compressed(path, **arrays)
+
+
+if __name__ == "__main__":
+    record(Path(sys.argv[1]) if len(sys.argv) > 1 else
+           Path(__file__).parent / "data" / "golden.npz")
