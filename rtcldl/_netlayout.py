@@ -3,53 +3,32 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import ACTIVATIONS, layout as L
+from .kernels import ACTIVATIONS
+from .kernels import layout as L
 
 INITS = ("uniform", "uniform_symmetric", "normal", "ones", "zeros")
 
 
 def build_layout(n_inputs: int, sizes: list[int], acts: list[int], bias: bool,
                  propagation: int) -> np.ndarray:
-    """Offsets of every array of the network inside its state vector."""
-    nl = len(sizes)
-    lay = np.zeros(L.NET_HDR + nl * L.LAYER_REC, dtype=np.int64)
-    off = L.NS_LEN
-    lay[L.NET_NLAYERS] = nl
-    lay[L.NET_NIN] = n_inputs
-    lay[L.NET_PROP] = propagation
-    lay[L.NET_NOUT] = sizes[-1]
-    lay[L.NET_OFF_INPUT] = off
-    off += n_inputs
-    lay[L.NET_OFF_ERR] = off
-    off += sizes[-1]
-    m = n_inputs
-    for l, n in enumerate(sizes):
-        r = L.NET_HDR + l * L.LAYER_REC
-        lay[r + L.LAY_N] = n
-        lay[r + L.LAY_M] = m
-        lay[r + L.LAY_ACT] = acts[l]
-        lay[r + L.LAY_BIAS] = 1 if bias else 0
-        for key, length in ((L.LAY_OFF_W, n * m), (L.LAY_OFF_B, n), (L.LAY_OFF_S, n),
-                            (L.LAY_OFF_Y, n), (L.LAY_OFF_D, n), (L.LAY_OFF_PAR, L.PAR_LEN)):
-            lay[r + key] = off
-            off += length
-        m = n
-    lay[L.NET_SIZE] = off
-    return lay
+    """A network's int64 layout: the ``NET`` record, then one ``LAYER`` record per layer."""
+    header = {"n_layers": len(sizes), "n_inputs": n_inputs, "n_outputs": sizes[-1],
+              "propagation": propagation, "size": 0}
+    head, off = L.NET.build(header, 0)
+    records = [head]
+    for n, m, act in zip(sizes, [n_inputs] + sizes[:-1], acts):
+        rec, off = L.LAYER.build({"n": n, "m": m, "act": act, "bias": int(bias)}, off)
+        records.append(rec)
+    layout = np.concatenate(records)
+    layout[L.NET_SIZE] = off
+    return layout
 
 
-def layer_slices(lay: np.ndarray, state: np.ndarray, l: int) -> dict[str, np.ndarray]:
-    """NumPy views of layer ``l``: W, b, s, y, d and par."""
-    r = L.NET_HDR + l * L.LAYER_REC
-    n, m = int(lay[r + L.LAY_N]), int(lay[r + L.LAY_M])
-
-    def at(key, length):
-        o = int(lay[r + key])
-        return state[o:o + length]
-
-    return {"W": at(L.LAY_OFF_W, n * m).reshape(n, m), "b": at(L.LAY_OFF_B, n),
-            "s": at(L.LAY_OFF_S, n), "y": at(L.LAY_OFF_Y, n), "d": at(L.LAY_OFF_D, n),
-            "par": at(L.LAY_OFF_PAR, L.PAR_LEN)}
+def net_views(layout: np.ndarray, state: np.ndarray) -> tuple[dict, list[dict]]:
+    """NumPy views of a network's header fields and of each layer's (``W, b, s, y, d, par``)."""
+    layers = [L.LAYER.views(L.layer_record(layout, l), state)
+              for l in range(int(layout[L.NET_NLAYERS]))]
+    return L.NET.views(layout[:L.NET_HDR], state), layers
 
 
 def initial_weights(rng: np.random.Generator, init: str, scales: list, shapes: list) -> list:

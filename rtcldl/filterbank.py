@@ -131,31 +131,20 @@ class FilterBank:
 
     # -- internals -----------------------------------------------------------
     def _setup(self, kind: int, n_channels: int, sos: np.ndarray, config: dict) -> None:
-        nf = sos.shape[0]
-        n = n_channels * nf
-        off_coef, off_state, off_out = 0, 6 * nf, 6 * nf + 2 * n
-        size = off_out + n
-        layout = np.zeros(L.BANK_LAYOUT_LEN, dtype=np.int64)
-        layout[[L.BANK_KIND, L.BANK_NCH, L.BANK_NF, L.BANK_OFF_COEF, L.BANK_OFF_STATE,
-                L.BANK_OFF_OUT, L.BANK_SIZE]] = [kind, n_channels, nf, off_coef, off_state,
-                                                 off_out, size]
-        state = np.zeros(size)
-        state[:6 * nf] = sos.ravel()
+        ints = {"kind": kind, "n_channels": n_channels, "n_filters": sos.shape[0], "size": 0}
+        layout, size = L.BANK.build(ints, 0)
+        layout[L.BANK_SIZE] = size
         self._layout = layout
         self._config = config
         self._owner = None
-        self._bind(state)
+        self._bind(np.zeros(size))
+        self._sos[:] = sos
 
     def _bind(self, state: np.ndarray) -> None:
         """Point this bank at ``state`` (its own array, or a slice of a learner's)."""
-        lay = self._layout
-        nf, n = int(lay[L.BANK_NF]), int(lay[L.BANK_NCH] * lay[L.BANK_NF])
         self._state = state
-        self._sos = state[:6 * nf].reshape(nf, 6)
-        o = int(lay[L.BANK_OFF_STATE])
-        self._zi = state[o:o + 2 * n].reshape(n, 2)
-        o = int(lay[L.BANK_OFF_OUT])
-        self._out = state[o:o + n]
+        views = L.BANK.views(self._layout, state)
+        self._sos, self._zi, self._out = views["coef"], views["zi"], views["out"]
 
     # -- public ----------------------------------------------------------------
     @property

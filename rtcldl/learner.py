@@ -129,43 +129,30 @@ class ClosedLoopLearner:
         _owned(filterbank, "filterbank")
         _owned(network, "network")
 
-        nsec = 0 if sos is None else sos.shape[0]
-        bs, bl = filterbank.kernel_args
-        ns, nl = network.kernel_args
-        off_bank, off_net = 0, bs.size
-        off_c = off_net + ns.size
-        off_ef = off_c + n_out
-        off_efs = off_ef + 6 * nsec
-        off_flags = off_efs + 2 * nsec * n_out
-        size = off_flags + L.FLAG_LEN
-        lay = np.zeros(L.LRN_HDR + bl.size + nl.size, dtype=np.int64)
-        hdr = {L.LRN_OFF_BANK: off_bank, L.LRN_LEN_BANK: bs.size, L.LRN_LOFF_BANK: L.LRN_HDR,
-               L.LRN_LLEN_BANK: bl.size, L.LRN_OFF_NET: off_net, L.LRN_LEN_NET: ns.size,
-               L.LRN_LOFF_NET: L.LRN_HDR + bl.size, L.LRN_LLEN_NET: nl.size,
-               L.LRN_OFF_C: off_c, L.LRN_NOUT: n_out, L.LRN_NSEC: nsec,
-               L.LRN_OFF_EFCOEF: off_ef, L.LRN_OFF_EFSTATE: off_efs, L.LRN_LAG: lag,
-               L.LRN_OFF_FLAGS: off_flags}
-        for k, v in hdr.items():
-            lay[k] = v
-        lay[L.LRN_HDR:L.LRN_HDR + bl.size] = bl
-        lay[L.LRN_HDR + bl.size:] = nl
+        bank_state, bank_layout = filterbank.kernel_args
+        net_state, net_layout = network.kernel_args
+        ints = {"n_outputs": n_out, "n_sections": 0 if sos is None else sos.shape[0], "lag": lag,
+                "bank_size": bank_state.size, "net_size": net_state.size,
+                "bank_layout": L.LRN_HDR, "bank_layout_len": bank_layout.size,
+                "net_layout": L.LRN_HDR + bank_layout.size, "net_layout_len": net_layout.size}
+        header, size = L.LEARNER.build(ints, 0)
+        layout = np.concatenate([header, bank_layout, net_layout])
         state = np.zeros(size)
-        state[off_bank:off_net] = bs
-        state[off_net:off_c] = ns
-        state[off_c:off_ef] = c
-        if nsec:
-            state[off_ef:off_efs] = sos.ravel()
-        state[off_flags + L.FLAG_LEARNING] = 1.0
+        views = L.LEARNER.views(header, state)
+        views["bank"][:] = bank_state
+        views["net"][:] = net_state
+        views["c"][:] = c
+        if sos is not None:
+            views["ef_coef"][:] = sos
+        views["scalars"][L.LS_LEARNING] = 1.0
 
-        self._state, self._layout = state, lay
-        self._c = state[off_c:off_ef]
-        self._ef_state = state[off_efs:off_flags]
-        self._flags = state[off_flags:off_flags + L.FLAG_LEN]
+        self._state, self._layout = state, layout
+        self._c, self._ef_state, self._scalars = views["c"], views["ef_state"], views["scalars"]
         self._sos = sos
         self._lag = lag
         self._bank, self._net = filterbank, network
-        filterbank._bind(state[off_bank:off_net])
-        network._bind(state[off_net:off_c])
+        filterbank._bind(views["bank"])
+        network._bind(views["net"])
         filterbank._owner = weakref.ref(self)
         network._owner = weakref.ref(self)
 
@@ -255,18 +242,18 @@ class ClosedLoopLearner:
     @property
     def learning(self) -> bool:
         """False freezes the weights (the forward pass still runs)."""
-        return bool(self._flags[L.FLAG_LEARNING] != 0.0)
+        return bool(self._scalars[L.LS_LEARNING] != 0.0)
 
     @learning.setter
     def learning(self, value: bool) -> None:
         if not isinstance(value, (bool, np.bool_)):
             raise TypeError(f"learning must be a bool, got {type(value).__name__}")
-        self._flags[L.FLAG_LEARNING] = 1.0 if value else 0.0
+        self._scalars[L.LS_LEARNING] = 1.0 if value else 0.0
 
     @property
     def ticks(self) -> int:
         """Ticks completed since construction or the last ``reset``."""
-        return int(self._flags[L.FLAG_TICKS])
+        return int(self._scalars[L.LS_TICKS])
 
     @property
     def lag(self) -> int:
@@ -300,9 +287,9 @@ class ClosedLoopLearner:
         self._bank.reset()
         self._net.reset()
         self._ef_state[:] = 0.0
-        self._flags[L.FLAG_TICKS] = 0.0
-        self._flags[L.FLAG_STATUS] = 0.0
-        self._flags[L.FLAG_ESCRATCH] = 0.0
+        self._scalars[L.LS_TICKS] = 0.0
+        self._scalars[L.LS_STATUS] = 0.0
+        self._scalars[L.LS_ERROR_SLOT] = 0.0
 
     # -- persistence --------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> None:

@@ -27,7 +27,7 @@ import numpy as np
 from . import kernels as _k
 from ._checks import as_float, as_float_array, as_int, per_layer
 from ._io import load_npz, require, save_npz
-from ._netlayout import INITS, activation_code, build_layout, initial_weights, layer_slices
+from ._netlayout import INITS, activation_code, build_layout, initial_weights, net_views
 from .errors import DivergenceError
 from .kernels import PROPAGATIONS, layout as L
 
@@ -85,11 +85,11 @@ class Network:
         sizes = [as_int(n, f"layer_sizes[{i}]", 1) for i, n in enumerate(layer_sizes)]
         if not sizes:
             raise ValueError("layer_sizes must name at least one layer")
-        nl = len(sizes)
-        acts = per_layer(activation, nl, "activation", activation_code)
-        etas = per_layer(learning_rate, nl, "learning_rate", as_float)
-        gains = per_layer(1.0 if input_gains is None else input_gains, nl, "input_gains", as_float)
-        scales = per_layer(init_scale, nl, "init_scale", _opt_scale)
+        n_layers = len(sizes)
+        acts = per_layer(activation, n_layers, "activation", activation_code)
+        etas = per_layer(learning_rate, n_layers, "learning_rate", as_float)
+        gains = per_layer(1.0 if input_gains is None else input_gains, n_layers, "input_gains", as_float)
+        scales = per_layer(init_scale, n_layers, "init_scale", _opt_scale)
         if not isinstance(init, str):
             raise TypeError(f"init must be a str, got {type(init).__name__}")
         if init not in INITS:
@@ -129,11 +129,8 @@ class Network:
     def _bind(self, state: np.ndarray) -> None:
         """Point this network at ``state`` (its own array, or a slice of a learner's)."""
         self._state = state
-        self._layers = [layer_slices(self._layout, state, l) for l in range(self.n_layers)]
-        o = int(self._layout[L.NET_OFF_INPUT])
-        self._input = state[o:o + self.n_inputs]
-        o = int(self._layout[L.NET_OFF_ERR])
-        self._err = state[o:o + self.n_outputs]
+        head, self._layers = net_views(self._layout, state)
+        self._scalars, self._input, self._err = head["scalars"], head["input"], head["error"]
 
     def _refresh_bounds(self) -> None:
         for lay in self._layers:
@@ -168,7 +165,7 @@ class Network:
     @property
     def updates(self) -> int:
         """Number of weight updates applied so far."""
-        return int(self._state[L.NS_UPDATES])
+        return int(self._scalars[L.NS_UPDATES])
 
     @property
     def kernel_args(self) -> tuple[np.ndarray, np.ndarray]:
@@ -209,7 +206,7 @@ class Network:
             e = as_float_array(error, "error", shape=(self.n_outputs,))
         else:
             e = np.array([as_float(error, "error")])
-        if self._state[L.NS_HAS_FORWARD] == 0.0:
+        if self._scalars[L.NS_HAS_FORWARD] == 0.0:
             raise RuntimeError("learn() needs a forward pass first: call forward(u)")
         st = _k.network_learn(self._state, self._layout, e)
         if st >= L.ERR_DIVERGED:
@@ -222,7 +219,7 @@ class Network:
 
     def reset(self) -> None:
         """Forget the last forward pass and the deltas; the weights stay."""
-        self._state[L.NS_HAS_FORWARD] = 0.0
+        self._scalars[L.NS_HAS_FORWARD] = 0.0
         self._input[:] = 0.0
         self._err[:] = 0.0
         for lay in self._layers:

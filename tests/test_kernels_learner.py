@@ -77,10 +77,10 @@ def test_learner_tick_500_ticks_vs_naive(case):
     for t in range(TICKS):
         p = rng.normal(size=m)
         if t == TICKS // 2:       # freeze for a stretch: the forward pass and filters still run
-            state[layout[L.LRN_OFF_FLAGS] + L.FLAG_LEARNING] = 0.0
+            state[layout[L.LRN_OFF_SCALARS] + L.LS_LEARNING] = 0.0
             nv.learning = False
         if t == TICKS // 2 + 20:
-            state[layout[L.LRN_OFF_FLAGS] + L.FLAG_LEARNING] = 1.0
+            state[layout[L.LRN_OFF_SCALARS] + L.LS_LEARNING] = 1.0
             nv.learning = True
         if vec:
             e = rng.normal(size=n_out) * 0.3
@@ -95,7 +95,7 @@ def test_learner_tick_500_ticks_vs_naive(case):
             for W, Wn in zip(lrn.network.weights, nv.net.W):
                 worst_w = max(worst_w, max_abs(W, Wn))
             if nv.sos is not None:
-                ez = state[layout[L.LRN_OFF_EFSTATE]:layout[L.LRN_OFF_FLAGS]]
+                ez = state[layout[L.LRN_OFF_EFSTATE]:layout[L.LRN_OFF_SCALARS]]
                 worst_w = max(worst_w, max_abs(ez, nv.ez.ravel()))
             assert max_abs(lrn.filterbank.output, nv.bank.out) <= TOL
         assert worst_a <= TOL and worst_w <= TOL, (t, worst_a, worst_w)
@@ -122,7 +122,7 @@ def test_learner_run_equals_repeated_ticks_bit_for_bit(lag, vec):
     assert out.tobytes() == out2.tobytes()
     # the whole state, except learner_tick's one-slot scratch copy of the scalar error
     keep = np.ones(sb.size, bool)
-    keep[lb[L.LRN_OFF_FLAGS] + L.FLAG_ESCRATCH] = False
+    keep[lb[L.LRN_OFF_SCALARS] + L.LS_ERROR_SLOT] = False
     assert a.kernel_args[0][keep].tobytes() == sb[keep].tobytes()
     nv = naive_learner_from(make_learner(lag=lag, ef=EF_BA, seed=4))
     assert max_abs(nv.run(P, E), out) <= TOL
@@ -192,7 +192,7 @@ def test_divergence_status_and_error_filter_not_committed():
     s, lay = lrn.kernel_args
     K.learner_tick(s, lay, np.ones(3), 0.1)
     K.learner_tick(s, lay, np.ones(3), 0.1)
-    ef_before = s[lay[L.LRN_OFF_EFSTATE]:lay[L.LRN_OFF_FLAGS]].copy()
+    ef_before = s[lay[L.LRN_OFF_EFSTATE]:lay[L.LRN_OFF_SCALARS]].copy()
     W_before = snapshot(*lrn.network.weights)
     bank_before = snapshot(lrn.filterbank.kernel_args[0])
     a = K.learner_tick(s, lay, np.ones(3), 1e306)
@@ -200,7 +200,7 @@ def test_divergence_status_and_error_filter_not_committed():
     assert K.learner_check(s, lay, np.ones(3), np.array([1e306])) == L.OK  # input was fine
     assert K.learner_status(s, lay) == L.ERR_DIVERGED + 0
     assert_same(W_before, snapshot(*lrn.network.weights))
-    np.testing.assert_array_equal(s[lay[L.LRN_OFF_EFSTATE]:lay[L.LRN_OFF_FLAGS]], ef_before)
+    np.testing.assert_array_equal(s[lay[L.LRN_OFF_EFSTATE]:lay[L.LRN_OFF_SCALARS]], ef_before)
     assert_same(bank_before, snapshot(lrn.filterbank.kernel_args[0]))  # lag 1: learn came first
     assert lrn.ticks == 2
     K.learner_clear_status(s, lay)

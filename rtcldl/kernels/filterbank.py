@@ -56,17 +56,16 @@ def delay_bank_step(taps, x, out):
 
 
 @kernel
-def _bank_views(state, layout):
-    nch = layout[BANK_NCH]
-    nf = layout[BANK_NF]
-    n = nch * nf
-    oc = layout[BANK_OFF_COEF]
-    os_ = layout[BANK_OFF_STATE]
-    oo = layout[BANK_OFF_OUT]
-    sos = view2d(state, oc, nf, 6)
-    zi = view2d(state, os_, n, 2)
-    out = view1d(state, oo, n)
-    return sos, zi, out
+def _bank_arrays(state, layout):
+    """The accessor of a bank record: borrowed views ``(coef, zi, out)`` (kernel-internal).
+
+    ``coef`` is ``(K, 6)`` SOS, ``zi`` the ``(m*K, 2)`` filter state, ``out`` the
+    ``(m*K,)`` output (for a delay line, the delay line itself).
+    """
+    n = layout[BANK_NCH] * layout[BANK_NF]
+    return (view2d(state, layout[BANK_OFF_COEF], layout[BANK_NF], 6),
+            view2d(state, layout[BANK_OFF_STATE], n, 2),
+            view1d(state, layout[BANK_OFF_OUT], n))
 
 
 @kernel
@@ -82,7 +81,7 @@ def bank_check(layout, x) -> int:
 @kernel
 def _bank_advance(state, layout, x):
     """``bank_step`` without the input check (for callers that already checked)."""
-    sos, zi, out = _bank_views(state, layout)
+    sos, zi, out = _bank_arrays(state, layout)
     if layout[BANK_KIND] == KIND_IIR:
         sos_bank_step(sos, zi, x, out)
     else:
@@ -105,9 +104,9 @@ def bank_step(state, layout, x) -> int:
 
 @kernel
 def bank_output(state, layout):
-    """The bank's current output (a view into ``state``)."""
-    oo = layout[BANK_OFF_OUT]
-    return state[oo:oo + layout[BANK_NCH] * layout[BANK_NF]]
+    """The bank's current output: an owned view of the ``out`` field (safe to keep)."""
+    o = layout[BANK_OFF_OUT]
+    return state[o:o + layout[BANK_NCH] * layout[BANK_NF]]
 
 
 @kernel
@@ -116,7 +115,7 @@ def bank_run(state, layout, X, Y) -> int:
 
     Returns the number of rows completed; it stops at the first bad row.
     """
-    out = _bank_views(state, layout)[2]
+    out = _bank_arrays(state, layout)[2]
     for t in range(X.shape[0]):
         if bank_step(state, layout, X[t]) != OK:
             return t

@@ -1,67 +1,184 @@
-"""Index constants of the flat state/layout arrays the kernels work on.
+"""The layout specification: where every number of a bank, a network and a learner lives.
 
 Every object keeps its numbers in one C-contiguous float64 ``state`` array
-and describes where things are in one int64 ``layout`` array, so a kernel
-call from Python unboxes two arrays instead of dozens.  Inner loops never do
-offset arithmetic: a kernel turns offsets into 1-D/2-D views once per layer.
+and describes where things are in one int64 ``layout`` array, so a kernel call
+from Python unboxes two arrays instead of dozens.  Each object's state is
+declared **once**, below, as a :class:`Record`: named integer entries (sizes,
+codes) followed by named state fields with their shapes, in state order.  From
+that declaration come
 
-Filter bank layout (``BANK_*``)::
+* the int64 layout (:meth:`Record.build`, used by the Python constructors),
+* the named NumPy views the Python objects hold (:meth:`Record.views`),
+* the index constants the kernels read (``BANK_*``, ``NET_*``, ``LAY_*``,
+  ``LRN_*``: ``Record.slot``), through one kernel accessor per record kind
+  (``bank_views``; ``layer_record``/``layer_arrays`` and ``net_arrays``;
+  ``learner_parts``/``learner_arrays``).
 
-    [kind, n_channels, n_filters, off_coef, off_state, off_out, size]
+Nothing else computes an offset.  Runs of named scalars inside the state (a
+layer's parameters, the network's and the learner's counters) are
+:class:`Scalars` blocks.  The state order is part of the saved-file format
+(``save`` writes the flat state): append, never reorder.
 
-Network layout: a header (``NET_*``) followed by one record of ``LAYER_REC``
-ints per layer (``LAY_*``).  Network state holds a small scalar header
-(``NS_*``) and, per layer, the parameters ``[eta, eta_bias, gain, wbound, step]``.
-
-Learner layout: a header (``LRN_*``) whose entries locate the bank's and the
-network's own state/layout inside the learner's combined arrays.
+Records
+-------
+``BANK``     ``[kind, n_channels, n_filters, size | coef (K, 6), zi (m*K, 2), out (m*K)]``
+``NET``      ``[n_layers, n_inputs, n_outputs, propagation, size |
+             scalars (NS), input (n_inputs), error (n_outputs)]``, then one ``LAYER`` per layer
+``LAYER``    ``[n, m, act, bias | W (n, m), b (n), s (n), y (n), d (n), par (PAR)]``
+``LEARNER``  ``[n_outputs, n_sections, lag, bank_size, net_size, bank_layout, bank_layout_len,
+             net_layout, net_layout_len | bank, net, c (n_outputs), ef_coef (n_sections, 6),
+             ef_state (n_outputs, n_sections, 2), scalars (LS)]``, then the bank's and the
+             network's own layouts
 """
+from __future__ import annotations
 
-# --- filter bank -----------------------------------------------------------
-BANK_KIND = 0
-BANK_NCH = 1
-BANK_NF = 2
-BANK_OFF_COEF = 3
-BANK_OFF_STATE = 4
-BANK_OFF_OUT = 5
-BANK_SIZE = 6
-BANK_LAYOUT_LEN = 7
+import math
 
+import numpy as np
+
+
+class Scalars:
+    """A run of named float64 scalars inside a state array.
+
+    ``spare`` unnamed slots at the end keep a saved state's length when a name
+    is retired.
+    """
+
+    def __init__(self, *names: str, spare: int = 0):
+        self.names = names
+        self.length = len(names) + spare
+
+    def slot(self, *names: str) -> tuple[int, ...] | int:
+        """Index of each name (one int for one name)."""
+        out = tuple(self.names.index(n) for n in names)
+        return out[0] if len(out) == 1 else out
+
+
+class Record:
+    """One record of an int64 layout and the state fields it locates.
+
+    Parameters
+    ----------
+    ints : sequence of str
+        Integer entries of the record (sizes, codes), in layout order.
+    fields : sequence of (str, shape)
+        State fields in state order.  A shape entry is an int, the name of one
+        of ``ints``, a product of names (``"n_channels*n_filters"``) or a
+        :class:`Scalars` block (its length).  Each field gets the layout entry
+        ``off_<name>``, after the ints.
+    """
+
+    def __init__(self, ints, fields):
+        self.ints = tuple(ints)
+        self.fields = tuple((name, tuple(shape)) for name, shape in fields)
+        names = self.ints + tuple(f"off_{name}" for name, _ in self.fields)
+        self._slots = {n: i for i, n in enumerate(names)}
+        self.length = len(names)
+
+    def slot(self, *names: str) -> tuple[int, ...] | int:
+        """Layout index of each name (an int name, or a field name for its offset)."""
+        out = tuple(self._slots[n if n in self.ints else f"off_{n}"] for n in names)
+        return out[0] if len(out) == 1 else out
+
+    def shape(self, field: str, ints) -> tuple[int, ...]:
+        """Shape of ``field`` given the record's integer entries (a mapping or a layout record)."""
+        def get(name):
+            return int(ints[name] if isinstance(ints, dict) else ints[self._slots[name]])
+
+        def dim(d):
+            if isinstance(d, Scalars):
+                return d.length
+            if isinstance(d, str):
+                return math.prod(get(n) for n in d.split("*"))
+            return int(d)
+
+        return tuple(dim(d) for d in dict(self.fields)[field])
+
+    def build(self, ints: dict, offset: int) -> tuple[np.ndarray, int]:
+        """The int64 record for ``ints``, its fields placed from ``offset`` on; also the end."""
+        rec = np.zeros(self.length, dtype=np.int64)
+        for name in self.ints:
+            rec[self._slots[name]] = ints[name]
+        for name, _ in self.fields:
+            rec[self._slots[f"off_{name}"]] = offset
+            offset += math.prod(self.shape(name, ints))
+        return rec, offset
+
+    def views(self, rec: np.ndarray, state: np.ndarray) -> dict[str, np.ndarray]:
+        """NumPy views of every field of the record ``rec`` inside ``state``."""
+        out = {}
+        for name, _ in self.fields:
+            shape = self.shape(name, rec)
+            o = int(rec[self._slots[f"off_{name}"]])
+            out[name] = state[o:o + math.prod(shape)].reshape(shape)
+        return out
+
+
+# --- the declarations ----------------------------------------------------------
+#: A layer's parameters (``par``): learning rates, input gain, and the divergence
+#: check's running upper bound of ``max|W|`` and bound of this update's largest change.
+PAR = Scalars("eta", "eta_bias", "gain", "wbound", "step")
+#: The network's counters: weight updates applied, and 1.0 once a forward pass filled s, y.
+NS = Scalars("updates", "has_forward", spare=2)
+#: The learner's scalars: learning on/off, the last tick's status code, ticks
+#: completed, and the one-slot buffer a scalar error is written to.
+LS = Scalars("learning", "status", "ticks", "error_slot")
+
+BANK = Record(("kind", "n_channels", "n_filters", "size"),
+              (("coef", ("n_filters", 6)), ("zi", ("n_channels*n_filters", 2)),
+               ("out", ("n_channels*n_filters",))))
+NET = Record(("n_layers", "n_inputs", "n_outputs", "propagation", "size"),
+             (("scalars", (NS,)), ("input", ("n_inputs",)), ("error", ("n_outputs",))))
+LAYER = Record(("n", "m", "act", "bias"),
+               (("W", ("n", "m")), ("b", ("n",)), ("s", ("n",)), ("y", ("n",)), ("d", ("n",)),
+                ("par", (PAR,))))
+LEARNER = Record(("n_outputs", "n_sections", "lag", "bank_size", "net_size", "bank_layout",
+                  "bank_layout_len", "net_layout", "net_layout_len"),
+                 (("bank", ("bank_size",)), ("net", ("net_size",)), ("c", ("n_outputs",)),
+                  ("ef_coef", ("n_sections", 6)), ("ef_state", ("n_outputs", "n_sections", 2)),
+                  ("scalars", (LS,))))
+
+# --- index constants for the kernels (numba reads module globals as constants) ---
+BANK_KIND, BANK_NCH, BANK_NF, BANK_SIZE = BANK.slot("kind", "n_channels", "n_filters", "size")
+BANK_OFF_COEF, BANK_OFF_STATE, BANK_OFF_OUT = BANK.slot("coef", "zi", "out")
+BANK_LAYOUT_LEN = BANK.length
+
+NET_NLAYERS, NET_NIN, NET_NOUT, NET_PROP, NET_SIZE = NET.slot(
+    "n_layers", "n_inputs", "n_outputs", "propagation", "size")
+NET_OFF_SCALARS, NET_OFF_INPUT, NET_OFF_ERR = NET.slot("scalars", "input", "error")
+NET_HDR = NET.length           # the layer records follow the header
+
+LAY_N, LAY_M, LAY_ACT, LAY_BIAS = LAYER.slot("n", "m", "act", "bias")
+LAY_OFF_W, LAY_OFF_B, LAY_OFF_S, LAY_OFF_Y, LAY_OFF_D, LAY_OFF_PAR = LAYER.slot(
+    "W", "b", "s", "y", "d", "par")
+LAYER_REC = LAYER.length
+
+PAR_ETA, PAR_ETA_B, PAR_GAIN, PAR_WBOUND, PAR_STEP = PAR.slot(
+    "eta", "eta_bias", "gain", "wbound", "step")
+PAR_LEN = PAR.length
+
+NS_UPDATES, NS_HAS_FORWARD = NS.slot("updates", "has_forward")
+NS_LEN = NS.length
+
+(LRN_NOUT, LRN_NSEC, LRN_LAG, LRN_LEN_BANK, LRN_LEN_NET, LRN_LOFF_BANK, LRN_LLEN_BANK,
+ LRN_LOFF_NET, LRN_LLEN_NET) = LEARNER.slot(*LEARNER.ints)
+LRN_OFF_BANK, LRN_OFF_NET, LRN_OFF_C, LRN_OFF_EFCOEF, LRN_OFF_EFSTATE, LRN_OFF_SCALARS = \
+    LEARNER.slot("bank", "net", "c", "ef_coef", "ef_state", "scalars")
+LRN_HDR = LEARNER.length       # the bank's and the network's layouts follow
+
+LS_LEARNING, LS_STATUS, LS_TICKS, LS_ERROR_SLOT = LS.slot(
+    "learning", "status", "ticks", "error_slot")
+LS_LEN = LS.length
+
+
+def layer_record(layout: np.ndarray, l: int) -> np.ndarray:
+    """Layer ``l``'s record inside a network layout (the Python twin of the kernel accessor)."""
+    return layout[NET_HDR + l * LAYER_REC:NET_HDR + (l + 1) * LAYER_REC]
+
+
+# --- codes -----------------------------------------------------------------------
 KIND_IIR = 0
 KIND_DELAY = 1
-
-# --- network ---------------------------------------------------------------
-NET_NLAYERS = 0
-NET_NIN = 1
-NET_PROP = 2
-NET_OFF_INPUT = 3
-NET_OFF_ERR = 4
-NET_NOUT = 5
-NET_SIZE = 6
-NET_HDR = 8
-
-LAY_N = 0          # neurons in this layer
-LAY_M = 1          # inputs to this layer
-LAY_ACT = 2        # activation code
-LAY_BIAS = 3       # 1 if the layer has a bias
-LAY_OFF_W = 4
-LAY_OFF_B = 5
-LAY_OFF_S = 6      # pre-activations s^l of the last forward pass
-LAY_OFF_Y = 7      # activations Lambda^l of the last forward pass
-LAY_OFF_D = 8      # deltas of the last learn
-LAY_OFF_PAR = 9    # [eta, eta_bias, gain, wbound, step]
-LAYER_REC = 10
-
-PAR_ETA = 0
-PAR_ETA_B = 1
-PAR_GAIN = 2
-PAR_WBOUND = 3     # an upper bound of max|W| kept so divergence checks stay O(n)
-PAR_STEP = 4       # bound of this update's largest change, from the divergence check
-PAR_LEN = 5
-
-NS_UPDATES = 0     # number of weight updates applied
-NS_HAS_FORWARD = 1 # 1.0 once a forward pass has filled s and y
-NS_LEN = 4
 
 PROP_BACKPROP = 0
 PROP_LOCAL = 1
@@ -71,31 +188,7 @@ ACT_SIGMOID_CENTERED = 1
 ACT_LINEAR = 2
 ACT_RELU = 3
 
-# --- learner ---------------------------------------------------------------
-LRN_OFF_BANK = 0
-LRN_LEN_BANK = 1
-LRN_LOFF_BANK = 2
-LRN_LLEN_BANK = 3
-LRN_OFF_NET = 4
-LRN_LEN_NET = 5
-LRN_LOFF_NET = 6
-LRN_LLEN_NET = 7
-LRN_OFF_C = 8          # output weights c
-LRN_NOUT = 9
-LRN_NSEC = 10          # error-filter sections (0: no filter, e = E)
-LRN_OFF_EFCOEF = 11    # (nsec, 6) SOS
-LRN_OFF_EFSTATE = 12   # (nout, nsec, 2) DF-II-transposed state per error channel
-LRN_LAG = 13
-LRN_OFF_FLAGS = 14
-LRN_HDR = 16
-
-FLAG_LEARNING = 0      # 1.0 learn, 0.0 frozen
-FLAG_STATUS = 1        # status code of the last tick
-FLAG_TICKS = 2         # ticks completed
-FLAG_ESCRATCH = 3      # one-slot buffer for a scalar error
-FLAG_LEN = 4
-
-# --- status codes returned by kernels ------------------------------------------
+# Status codes returned by kernels (and left in the learner's ``status`` scalar).
 OK = 0
 ERR_X_SHAPE = 1
 ERR_X_NONFINITE = 2

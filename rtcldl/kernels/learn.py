@@ -24,25 +24,25 @@ from ._finite import abssum, all_finite
 from ._jit import kernel
 from .dense import backprop_update_c, bias_update, dense_update, local_update
 from .layout import (
-    ERR_E_NONFINITE, ERR_E_SHAPE, ERR_NO_FORWARD, LAY_ACT, LAY_BIAS, LAYER_REC, NET_HDR,
-    NET_NLAYERS, NET_NOUT, NET_PROP, NS_HAS_FORWARD, NS_UPDATES, OK, PAR_ETA, PAR_ETA_B,
-    PAR_STEP, PAR_WBOUND, PROP_BACKPROP,
+    ERR_E_NONFINITE, ERR_E_SHAPE, ERR_NO_FORWARD, LAY_ACT, LAY_BIAS, NET_NLAYERS, NET_NOUT,
+    NET_PROP, NS_HAS_FORWARD, NS_UPDATES, OK, PAR_ETA, PAR_ETA_B, PAR_STEP, PAR_WBOUND,
+    PROP_BACKPROP,
 )
 from .network import (
-    _SAFE, _error, _hidden_deltas, _input, _layer, _output, _output_deltas, _step_bound,
-    network_apply, network_forward,
+    _SAFE, _hidden_deltas, _input, _layer_arrays, _layer_record, _net_arrays, _output,
+    _output_deltas, _step_bound, network_apply, network_forward,
 )
 
 
 @kernel(inline=True)
 def _fused_bounds_ok(state, layout, e_global) -> bool:
     """True if no layer's update can overflow, bounded from the output deltas alone."""
-    nl = layout[NET_NLAYERS]
+    n_layers = layout[NET_NLAYERS]
     backprop = layout[NET_PROP] == PROP_BACKPROP
-    W, b, s, y, d, par = _layer(state, layout, nl - 1)
+    W, b, s, y, d, par = _layer_arrays(state, layout, n_layers - 1)
     dsum = abssum(d)
-    for l in range(nl - 1, -1, -1):
-        W, b, s, y, d, par = _layer(state, layout, l)
+    for l in range(n_layers - 1, -1, -1):
+        W, b, s, y, d, par = _layer_arrays(state, layout, l)
         step = _step_bound(par, _input(state, layout, l), dsum)
         if not (step <= _SAFE and par[PAR_WBOUND] + step <= _SAFE):
             return False
@@ -56,26 +56,26 @@ def _fused_bounds_ok(state, layout, e_global) -> bool:
 
 @kernel(inline=True)
 def _fused_step(state, layout, e_global):
-    nl = layout[NET_NLAYERS]
+    n_layers = layout[NET_NLAYERS]
     backprop = layout[NET_PROP] == PROP_BACKPROP
-    for l in range(nl - 1, -1, -1):
-        W, b, s, y, d, par = _layer(state, layout, l)
+    for l in range(n_layers - 1, -1, -1):
+        W, b, s, y, d, par = _layer_arrays(state, layout, l)
         x = _input(state, layout, l)
         # d is exact here (the layer above wrote it), so this is the plain path's bound.
         par[PAR_STEP] = _step_bound(par, x, abssum(d))
         if l > 0:
-            W_, b_, s_, y_, d_, par_ = _layer(state, layout, l - 1)
-            act = layout[NET_HDR + (l - 1) * LAYER_REC + LAY_ACT]
+            W_, b_, s_, y_, d_, par_ = _layer_arrays(state, layout, l - 1)
+            act = _layer_record(layout, l - 1)[LAY_ACT]
             if backprop:
                 backprop_update_c(W, x, d, par[PAR_ETA], act, s_, y_, d_)
             else:
                 local_update(W, x, d, par[PAR_ETA], e_global, act, s_, y_, d_)
         else:
             dense_update(W, x, d, par[PAR_ETA])
-        if layout[NET_HDR + l * LAYER_REC + LAY_BIAS] != 0 and par[PAR_ETA_B] != 0.0:
+        if _layer_record(layout, l)[LAY_BIAS] != 0 and par[PAR_ETA_B] != 0.0:
             bias_update(b, d, par[PAR_ETA_B])
         par[PAR_WBOUND] += par[PAR_STEP]
-    state[NS_UPDATES] += 1.0
+    _net_arrays(state, layout)[0][NS_UPDATES] += 1.0
 
 
 @kernel
@@ -108,9 +108,9 @@ def network_learn(state, layout, e) -> int:
         return ERR_E_SHAPE
     if not all_finite(e):
         return ERR_E_NONFINITE
-    if state[NS_HAS_FORWARD] == 0.0:
+    if _net_arrays(state, layout)[0][NS_HAS_FORWARD] == 0.0:
         return ERR_NO_FORWARD
-    slot = _error(state, layout)
+    slot = _net_arrays(state, layout)[2]
     for k in range(n_out):
         slot[k] = e[0] if e.shape[0] == 1 else e[k]
     return network_learn_stored(state, layout)
@@ -121,7 +121,7 @@ def network_run(state, layout, U, E, Y) -> int:
     """Batch: for each row t, learn from ``E[t]`` (lag 1, skipped before the first
     forward pass) then forward ``U[t]`` into ``Y[t]``.  Returns rows completed."""
     for t in range(U.shape[0]):
-        if state[NS_HAS_FORWARD] != 0.0:
+        if _net_arrays(state, layout)[0][NS_HAS_FORWARD] != 0.0:
             if network_learn(state, layout, E[t]) != OK:
                 return t
         if network_forward(state, layout, U[t]) != OK:

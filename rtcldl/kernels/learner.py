@@ -18,15 +18,15 @@ import math
 from ._finite import all_finite, isfinite
 from ._jit import kernel
 from ._views import view1d, view2d
-from .filterbank import _bank_advance, _bank_views, bank_check
+from .filterbank import _bank_advance, _bank_arrays, bank_check
 from .layout import (
-    ERR_E_NONFINITE, ERR_E_SHAPE, ERR_OUTPUT_NONFINITE, FLAG_ESCRATCH, FLAG_LEARNING,
-    FLAG_STATUS, FLAG_TICKS, LRN_LAG, LRN_LEN_BANK, LRN_LEN_NET, LRN_LLEN_BANK, LRN_LLEN_NET,
-    LRN_LOFF_BANK, LRN_LOFF_NET, LRN_NOUT, LRN_NSEC, LRN_OFF_BANK, LRN_OFF_C, LRN_OFF_EFCOEF,
-    LRN_OFF_EFSTATE, LRN_OFF_FLAGS, LRN_OFF_NET, NS_HAS_FORWARD, OK,
+    ERR_E_NONFINITE, ERR_E_SHAPE, ERR_OUTPUT_NONFINITE, LRN_LAG, LRN_LEN_BANK, LRN_LEN_NET,
+    LRN_LLEN_BANK, LRN_LLEN_NET, LRN_LOFF_BANK, LRN_LOFF_NET, LRN_NOUT, LRN_NSEC, LRN_OFF_BANK,
+    LRN_OFF_C, LRN_OFF_EFCOEF, LRN_OFF_EFSTATE, LRN_OFF_NET, LRN_OFF_SCALARS, LS_ERROR_SLOT,
+    LS_LEARNING, LS_LEN, LS_STATUS, LS_TICKS, NS_HAS_FORWARD, OK,
 )
 from .learn import network_learn_stored
-from .network import _error, _forward, _output
+from .network import _forward, _net_arrays, _output
 
 
 @kernel
@@ -46,23 +46,10 @@ def sos_filter_step(sos, z, x: float, commit: bool) -> float:
     return x
 
 
+# --- the accessor of the LEARNER record --------------------------------------------
 @kernel
-def learner_parts(state, layout):
-    """Views ``(bank_state, bank_layout, net_state, net_layout)`` of a learner."""
-    ob = layout[LRN_OFF_BANK]
-    bs = state[ob:ob + layout[LRN_LEN_BANK]]
-    lb = layout[LRN_LOFF_BANK]
-    bl = layout[lb:lb + layout[LRN_LLEN_BANK]]
-    on = layout[LRN_OFF_NET]
-    ns = state[on:on + layout[LRN_LEN_NET]]
-    ln = layout[LRN_LOFF_NET]
-    nl = layout[ln:ln + layout[LRN_LLEN_NET]]
-    return bs, bl, ns, nl
-
-
-@kernel
-def _parts(state, layout):
-    """Borrowed views of :func:`learner_parts` (kernel-internal)."""
+def _learner_parts(state, layout):
+    """Borrowed ``(bank_state, bank_layout, net_state, net_layout)`` of a learner."""
     return (view1d(state, layout[LRN_OFF_BANK], layout[LRN_LEN_BANK]),
             view1d(layout, layout[LRN_LOFF_BANK], layout[LRN_LLEN_BANK]),
             view1d(state, layout[LRN_OFF_NET], layout[LRN_LEN_NET]),
@@ -70,62 +57,120 @@ def _parts(state, layout):
 
 
 @kernel
+def _learner_arrays(state, layout):
+    """Borrowed ``(c, ef_coef, ef_state, scalars)`` of a learner.
+
+    ``c`` is ``(n_out,)``, ``ef_coef`` the ``(n_sections, 6)`` error-filter SOS,
+    ``ef_state`` the flat ``n_out * n_sections * 2`` filter state (channel ``k``
+    starts at ``2 * n_sections * k``), ``scalars`` the ``LS_*`` entries.
+    """
+    n_out = layout[LRN_NOUT]
+    nsec = layout[LRN_NSEC]
+    return (view1d(state, layout[LRN_OFF_C], n_out),
+            view2d(state, layout[LRN_OFF_EFCOEF], nsec, 6),
+            view1d(state, layout[LRN_OFF_EFSTATE], 2 * nsec * n_out),
+            view1d(state, layout[LRN_OFF_SCALARS], LS_LEN))
+
+
+@kernel
+def learner_parts(state, layout):
+    """The bank's and the network's own arrays inside a learner's.
+
+    Parameters
+    ----------
+    state : (size,) float64
+        The learner's state (``ClosedLoopLearner.kernel_args[0]``).
+    layout : (n,) int64
+        The learner's layout (``ClosedLoopLearner.kernel_args[1]``).
+
+    Returns
+    -------
+    bank_state : (bank_size,) float64
+    bank_layout : (7,) int64
+    net_state : (net_size,) float64
+    net_layout : (n_net,) int64
+        Views (safe to keep) for the ``bank_*`` and ``network_*`` kernels.
+    """
+    ob, lb = layout[LRN_OFF_BANK], layout[LRN_LOFF_BANK]
+    on, ln = layout[LRN_OFF_NET], layout[LRN_LOFF_NET]
+    return (state[ob:ob + layout[LRN_LEN_BANK]], layout[lb:lb + layout[LRN_LLEN_BANK]],
+            state[on:on + layout[LRN_LEN_NET]], layout[ln:ln + layout[LRN_LLEN_NET]])
+
+
+@kernel
 def learner_status(state, layout) -> int:
-    """Code of the last divergence (``ERR_DIVERGED + layer`` or
-    ``ERR_OUTPUT_NONFINITE``); 0 if none since the last ``learner_clear_status``."""
-    return int(state[layout[LRN_OFF_FLAGS] + FLAG_STATUS])
+    """Code of the last divergence since the last ``learner_clear_status``.
+
+    Parameters
+    ----------
+    state : (size,) float64
+        The learner's state.
+    layout : (n,) int64
+        The learner's layout.
+
+    Returns
+    -------
+    int
+        ``ERR_DIVERGED + layer``, ``ERR_OUTPUT_NONFINITE``, or ``OK`` (0) if none.
+    """
+    return int(_learner_arrays(state, layout)[3][LS_STATUS])
 
 
 @kernel
 def learner_clear_status(state, layout):
-    state[layout[LRN_OFF_FLAGS] + FLAG_STATUS] = OK
+    """Reset the status that ``learner_status`` reads to ``OK``.
+
+    Parameters
+    ----------
+    state : (size,) float64
+        The learner's state.
+    layout : (n,) int64
+        The learner's layout.
+    """
+    _learner_arrays(state, layout)[3][LS_STATUS] = OK
 
 
 @kernel
 def _set_status(state, layout, st):
-    state[layout[LRN_OFF_FLAGS] + FLAG_STATUS] = st
+    _learner_arrays(state, layout)[3][LS_STATUS] = st
     return math.nan
 
 
 @kernel
-def _learn(state, layout, ns, nl, e) -> int:
+def _learn(state, layout, net_state, net_layout, e) -> int:
     """Error filter (if any), then back-propagation and update; filter state is
     committed only when the update succeeds."""
     n_out = layout[LRN_NOUT]
     nsec = layout[LRN_NSEC]
-    slot = _error(ns, nl)
+    c, ef_coef, ef_state, scalars = _learner_arrays(state, layout)
+    slot = _net_arrays(net_state, net_layout)[2]
     n_e = e.shape[0]
     if nsec > 0:
-        oc = layout[LRN_OFF_EFCOEF]
-        sos = view2d(state, oc, nsec, 6)
-        oz = layout[LRN_OFF_EFSTATE]
         for k in range(n_e):
-            slot[k] = sos_filter_step(sos, view2d(state, oz + 2 * nsec * k, nsec, 2), e[k], False)
+            slot[k] = sos_filter_step(ef_coef, view2d(ef_state, 2 * nsec * k, nsec, 2), e[k],
+                                      False)
     else:
         for k in range(n_e):
             slot[k] = e[k]
     if n_e == 1:
         for k in range(1, n_out):
             slot[k] = slot[0]
-    learning = state[layout[LRN_OFF_FLAGS] + FLAG_LEARNING] != 0.0
-    if learning and ns[NS_HAS_FORWARD] != 0.0:
-        st = network_learn_stored(ns, nl)
+    learning = scalars[LS_LEARNING] != 0.0
+    if learning and _net_arrays(net_state, net_layout)[0][NS_HAS_FORWARD] != 0.0:
+        st = network_learn_stored(net_state, net_layout)
         if st != OK:
             return st
     if nsec > 0:
-        oc = layout[LRN_OFF_EFCOEF]
-        oz = layout[LRN_OFF_EFSTATE]
-        sos = view2d(state, oc, nsec, 6)
         for k in range(n_e):
-            sos_filter_step(sos, view2d(state, oz + 2 * nsec * k, nsec, 2), e[k], True)
+            sos_filter_step(ef_coef, view2d(ef_state, 2 * nsec * k, nsec, 2), e[k], True)
     return OK
 
 
 @kernel
 def learner_check(state, layout, x, e) -> int:
     """Status of a tick's inputs without running it: ``OK`` or the first problem."""
-    bs, bl, ns, nl = _parts(state, layout)
-    st = bank_check(bl, x)
+    bank_state, bank_layout, net_state, net_layout = _learner_parts(state, layout)
+    st = bank_check(bank_layout, x)
     if st != OK:
         return st
     if e.shape[0] != 1 and e.shape[0] != layout[LRN_NOUT]:
@@ -138,27 +183,26 @@ def learner_check(state, layout, x, e) -> int:
 @kernel
 def _tick(state, layout, x, e) -> float:
     """A tick on inputs already accepted by ``learner_check``."""
-    bs, bl, ns, nl = _parts(state, layout)
-    n_out = layout[LRN_NOUT]
+    bank_state, bank_layout, net_state, net_layout = _learner_parts(state, layout)
+    c, ef_coef, ef_state, scalars = _learner_arrays(state, layout)
     lag1 = layout[LRN_LAG] == 1
     if lag1:
-        st = _learn(state, layout, ns, nl, e)
+        st = _learn(state, layout, net_state, net_layout, e)
         if st != OK:
             return _set_status(state, layout, st)
-    _bank_advance(bs, bl, x)
-    st = _forward(ns, nl, _bank_views(bs, bl)[2])
+    _bank_advance(bank_state, bank_layout, x)
+    st = _forward(net_state, net_layout, _bank_arrays(bank_state, bank_layout)[2])
     if st != OK:
         return _set_status(state, layout, ERR_OUTPUT_NONFINITE)
-    y = _output(ns, nl)
-    oc = layout[LRN_OFF_C]
+    y = _output(net_state, net_layout)
     a = 0.0
-    for k in range(n_out):
-        a += state[oc + k] * y[k]
+    for k in range(c.shape[0]):
+        a += c[k] * y[k]
     if not lag1:
-        st = _learn(state, layout, ns, nl, e)
+        st = _learn(state, layout, net_state, net_layout, e)
         if st != OK:
             return _set_status(state, layout, st)
-    state[layout[LRN_OFF_FLAGS] + FLAG_TICKS] += 1.0
+    scalars[LS_TICKS] += 1.0
     return a
 
 
@@ -181,11 +225,9 @@ def learner_tick(state, layout, x, error: float) -> float:
     # Validate before the scratch slot is written: a refused call writes nothing.
     if not isfinite(error):
         return math.nan
-    bs, bl, ns, nl = _parts(state, layout)
-    if bank_check(bl, x) != OK:
+    if bank_check(_learner_parts(state, layout)[1], x) != OK:
         return math.nan
-    slot = layout[LRN_OFF_FLAGS] + FLAG_ESCRATCH
-    e = view1d(state, slot, 1)
+    e = view1d(_learner_arrays(state, layout)[3], LS_ERROR_SLOT, 1)
     e[0] = error
     return _tick(state, layout, x, e)
 

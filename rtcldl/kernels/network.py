@@ -13,10 +13,10 @@ from .dense import (
     backprop_deltas, bias_update, dense_forward, dense_update, local_deltas, output_deltas,
 )
 from .layout import (
-    ERR_DIVERGED, ERR_E_NONFINITE, ERR_NO_FORWARD, ERR_OUTPUT_NONFINITE,
-    ERR_X_NONFINITE, ERR_X_SHAPE, LAY_ACT, LAY_BIAS, LAY_M, LAY_N, LAY_OFF_B, LAY_OFF_D,
-    LAY_OFF_PAR, LAY_OFF_S, LAY_OFF_W, LAY_OFF_Y, LAYER_REC, NET_HDR, NET_NIN, NET_NLAYERS,
-    NET_NOUT, NET_OFF_ERR, NET_OFF_INPUT, NET_PROP, NS_HAS_FORWARD, NS_UPDATES, OK, PAR_ETA,
+    ERR_DIVERGED, ERR_E_NONFINITE, ERR_NO_FORWARD, ERR_OUTPUT_NONFINITE, ERR_X_NONFINITE,
+    ERR_X_SHAPE, LAY_ACT, LAY_BIAS, LAY_M, LAY_N, LAY_OFF_B, LAY_OFF_D, LAY_OFF_PAR, LAY_OFF_S,
+    LAY_OFF_W, LAY_OFF_Y, LAYER_REC, NET_HDR, NET_NIN, NET_NLAYERS, NET_NOUT, NET_OFF_ERR,
+    NET_OFF_INPUT, NET_OFF_SCALARS, NET_PROP, NS_HAS_FORWARD, NS_LEN, NS_UPDATES, OK, PAR_ETA,
     PAR_ETA_B, PAR_GAIN, PAR_LEN, PAR_STEP, PAR_WBOUND, PROP_BACKPROP,
 )
 
@@ -24,80 +24,144 @@ from .layout import (
 _SAFE = 1e300
 
 
+# --- the accessors: the only readers of the NET and LAYER records ---------------------
 @kernel
-def _layer(state, layout, l):
+def _layer_record(layout, l):
+    """Layer ``l``'s ``LAYER`` record (``LAY_*`` entries) inside a network layout."""
+    return view1d(layout, NET_HDR + l * LAYER_REC, LAYER_REC)
+
+
+@kernel
+def _layer_arrays(state, layout, l):
     """Borrowed views ``(W, b, s, y, d, par)`` of layer ``l`` (kernel-internal)."""
-    r = NET_HDR + l * LAYER_REC
-    n = layout[r + LAY_N]
-    return (view2d(state, layout[r + LAY_OFF_W], n, layout[r + LAY_M]),
-            view1d(state, layout[r + LAY_OFF_B], n),
-            view1d(state, layout[r + LAY_OFF_S], n),
-            view1d(state, layout[r + LAY_OFF_Y], n),
-            view1d(state, layout[r + LAY_OFF_D], n),
-            view1d(state, layout[r + LAY_OFF_PAR], PAR_LEN))
+    rec = _layer_record(layout, l)
+    n = rec[LAY_N]
+    return (view2d(state, rec[LAY_OFF_W], n, rec[LAY_M]),
+            view1d(state, rec[LAY_OFF_B], n),
+            view1d(state, rec[LAY_OFF_S], n),
+            view1d(state, rec[LAY_OFF_Y], n),
+            view1d(state, rec[LAY_OFF_D], n),
+            view1d(state, rec[LAY_OFF_PAR], PAR_LEN))
+
+
+@kernel
+def _net_arrays(state, layout):
+    """Borrowed views ``(scalars, input, error)`` of a network's header fields."""
+    return (view1d(state, layout[NET_OFF_SCALARS], NS_LEN),
+            view1d(state, layout[NET_OFF_INPUT], layout[NET_NIN]),
+            view1d(state, layout[NET_OFF_ERR], layout[NET_NOUT]))
 
 
 @kernel
 def _input(state, layout, l):
     """Borrowed view of what layer ``l`` reads (the stored input, or ``y`` of ``l-1``)."""
     if l == 0:
-        return view1d(state, layout[NET_OFF_INPUT], layout[NET_NIN])
-    r = NET_HDR + (l - 1) * LAYER_REC
-    return view1d(state, layout[r + LAY_OFF_Y], layout[r + LAY_N])
+        return _net_arrays(state, layout)[1]
+    rec = _layer_record(layout, l - 1)
+    return view1d(state, rec[LAY_OFF_Y], rec[LAY_N])
 
 
 @kernel
 def _output(state, layout):
-    r = NET_HDR + (layout[NET_NLAYERS] - 1) * LAYER_REC
-    return view1d(state, layout[r + LAY_OFF_Y], layout[r + LAY_N])
+    """Borrowed view of ``y`` of the last layer."""
+    rec = _layer_record(layout, layout[NET_NLAYERS] - 1)
+    return view1d(state, rec[LAY_OFF_Y], rec[LAY_N])
 
 
-@kernel
-def _error(state, layout):
-    return view1d(state, layout[NET_OFF_ERR], layout[NET_NOUT])
-
-
+# --- owned views for callers outside the kernels (safe to keep) -------------------------
 @kernel
 def layer_views(state, layout, l):
-    """Views ``(W, b, s, y, d, par)`` of layer ``l`` inside ``state``.
+    """Views of layer ``l``'s arrays inside a network's state.
 
-    ``par`` is ``[eta, eta_bias, gain, wbound, step]``.  Safe to keep after the call.
+    Parameters
+    ----------
+    state : (size,) float64
+        The network's state (``Network.kernel_args[0]``).
+    layout : (n,) int64
+        The network's layout (``Network.kernel_args[1]``).
+    l : int
+        Layer index, ``0 <= l < n_layers`` (not checked).
+
+    Returns
+    -------
+    W : (n_l, n_{l-1}) float64
+    b, s, y, d : (n_l,) float64
+        Bias, pre-activations and activations of the last forward pass, deltas of the last learn.
+    par : (5,) float64
+        ``[eta, eta_bias, gain, wbound, step]`` (``PAR_*``).
+
+    All are views that own a reference to ``state``: safe to keep after the call.
     """
-    r = NET_HDR + l * LAYER_REC
-    n = layout[r + LAY_N]
-    m = layout[r + LAY_M]
+    rec = _layer_record(layout, l)
+    n = rec[LAY_N]
 
-    def cut(key, length):
-        o = layout[r + key]
+    def cut(o, length):
         return state[o:o + length]
 
-    return (cut(LAY_OFF_W, n * m).reshape((n, m)), cut(LAY_OFF_B, n), cut(LAY_OFF_S, n),
-            cut(LAY_OFF_Y, n), cut(LAY_OFF_D, n), cut(LAY_OFF_PAR, PAR_LEN))
+    return (cut(rec[LAY_OFF_W], n * rec[LAY_M]).reshape((n, rec[LAY_M])), cut(rec[LAY_OFF_B], n),
+            cut(rec[LAY_OFF_S], n), cut(rec[LAY_OFF_Y], n), cut(rec[LAY_OFF_D], n),
+            cut(rec[LAY_OFF_PAR], PAR_LEN))
 
 
 @kernel
 def layer_input(state, layout, l):
-    """What layer ``l`` read in the last forward pass: the input for ``l == 0``,
-    else ``y`` of layer ``l-1`` (a view, safe to keep)."""
+    """What layer ``l`` read in the last forward pass (a view, safe to keep).
+
+    Parameters
+    ----------
+    state : (size,) float64
+        The network's state.
+    layout : (n,) int64
+        The network's layout.
+    l : int
+        Layer index.
+
+    Returns
+    -------
+    (n_{l-1},) float64
+        The stored input ``u`` for ``l == 0``, else ``y`` of layer ``l-1``.
+    """
     if l == 0:
         o = layout[NET_OFF_INPUT]
         return state[o:o + layout[NET_NIN]]
-    r = NET_HDR + (l - 1) * LAYER_REC
-    o = layout[r + LAY_OFF_Y]
-    return state[o:o + layout[r + LAY_N]]
+    return layer_views(state, layout, l - 1)[3]
 
 
 @kernel
 def network_output(state, layout):
-    """The output ``y = Lambda^L`` of the last forward pass (a view)."""
-    r = NET_HDR + (layout[NET_NLAYERS] - 1) * LAYER_REC
-    o = layout[r + LAY_OFF_Y]
-    return state[o:o + layout[r + LAY_N]]
+    """The output ``y`` of the last forward pass.
+
+    Parameters
+    ----------
+    state : (size,) float64
+        The network's state.
+    layout : (n,) int64
+        The network's layout.
+
+    Returns
+    -------
+    (n_out,) float64
+        A view of the last layer's ``y`` (safe to keep).
+    """
+    return layer_views(state, layout, layout[NET_NLAYERS] - 1)[3]
 
 
 @kernel
 def network_error(state, layout):
-    """The error slot (length ``n_out``) that ``network_learn_stored`` reads (a view)."""
+    """The error slot that ``network_learn_stored`` reads.
+
+    Parameters
+    ----------
+    state : (size,) float64
+        The network's state.
+    layout : (n,) int64
+        The network's layout.
+
+    Returns
+    -------
+    (n_out,) float64
+        A view of the ``error`` field (safe to keep).
+    """
     o = layout[NET_OFF_ERR]
     return state[o:o + layout[NET_NOUT]]
 
@@ -105,15 +169,15 @@ def network_error(state, layout):
 @kernel
 def _forward(state, layout, u) -> int:
     """``network_forward`` without the input check (``u`` has the right length)."""
-    inp = _input(state, layout, 0)
+    scalars, inp, err = _net_arrays(state, layout)
     for i in range(u.shape[0]):
         inp[i] = u[i]
     for l in range(layout[NET_NLAYERS]):
-        r = NET_HDR + l * LAYER_REC
-        W, b, s, y, d, par = _layer(state, layout, l)
-        dense_forward(W, b, layout[r + LAY_BIAS] != 0, par[PAR_GAIN], layout[r + LAY_ACT],
+        rec = _layer_record(layout, l)
+        W, b, s, y, d, par = _layer_arrays(state, layout, l)
+        dense_forward(W, b, rec[LAY_BIAS] != 0, par[PAR_GAIN], rec[LAY_ACT],
                       _input(state, layout, l), s, y)
-    state[NS_HAS_FORWARD] = 1.0
+    scalars[NS_HAS_FORWARD] = 1.0
     if not all_finite(_output(state, layout)):
         return ERR_OUTPUT_NONFINITE
     return OK
@@ -139,32 +203,32 @@ def _output_deltas(state, layout):
 
     Returns ``(status, e_global)`` with ``e_global`` the mean output error.
     """
-    if state[NS_HAS_FORWARD] == 0.0:
+    scalars, inp, e = _net_arrays(state, layout)
+    if scalars[NS_HAS_FORWARD] == 0.0:
         return ERR_NO_FORWARD, 0.0
-    e = _error(state, layout)
     if not all_finite(e):
         return ERR_E_NONFINITE, 0.0
     e_global = 0.0
     for k in range(e.shape[0]):
         e_global += e[k]
     e_global /= e.shape[0]
-    nl = layout[NET_NLAYERS]
-    W, b, s, y, d, par = _layer(state, layout, nl - 1)
-    output_deltas(e, layout[NET_HDR + (nl - 1) * LAYER_REC + LAY_ACT], s, y, d)
+    top = layout[NET_NLAYERS] - 1
+    W, b, s, y, d, par = _layer_arrays(state, layout, top)
+    output_deltas(e, _layer_record(layout, top)[LAY_ACT], s, y, d)
     return OK, e_global
 
 
 @kernel
 def _hidden_deltas(state, layout, e_global):
     """Deltas of every layer below the output, from the output deltas down."""
-    nl = layout[NET_NLAYERS]
+    n_layers = layout[NET_NLAYERS]
     backprop = layout[NET_PROP] == PROP_BACKPROP
-    W, b, s, y, d, par = _layer(state, layout, nl - 1)
-    for l in range(nl - 2, -1, -1):
+    W, b, s, y, d, par = _layer_arrays(state, layout, n_layers - 1)
+    for l in range(n_layers - 2, -1, -1):
         W_next = W
         d_next = d
-        W, b, s, y, d, par = _layer(state, layout, l)
-        act = layout[NET_HDR + l * LAYER_REC + LAY_ACT]
+        W, b, s, y, d, par = _layer_arrays(state, layout, l)
+        act = _layer_record(layout, l)[LAY_ACT]
         if backprop:
             backprop_deltas(W_next, d_next, act, s, y, d)
         else:
@@ -242,17 +306,17 @@ def network_apply(state, layout) -> int:
     Checks all layers first; returns ``ERR_DIVERGED + l`` for the first layer
     whose update would make a weight non-finite, and then changes no weight.
     """
-    nl = layout[NET_NLAYERS]
-    for l in range(nl):
-        W, b, s, y, d, par = _layer(state, layout, l)
+    n_layers = layout[NET_NLAYERS]
+    for l in range(n_layers):
+        W, b, s, y, d, par = _layer_arrays(state, layout, l)
         if not _layer_update_safe(W, b, _input(state, layout, l), d, par):
             return ERR_DIVERGED + l
-    for l in range(nl):
-        W, b, s, y, d, par = _layer(state, layout, l)
+    for l in range(n_layers):
+        W, b, s, y, d, par = _layer_arrays(state, layout, l)
         x = _input(state, layout, l)
         dense_update(W, x, d, par[PAR_ETA])
-        if layout[NET_HDR + l * LAYER_REC + LAY_BIAS] != 0 and par[PAR_ETA_B] != 0.0:
+        if _layer_record(layout, l)[LAY_BIAS] != 0 and par[PAR_ETA_B] != 0.0:
             bias_update(b, d, par[PAR_ETA_B])
         par[PAR_WBOUND] += par[PAR_STEP]
-    state[NS_UPDATES] += 1.0
+    _net_arrays(state, layout)[0][NS_UPDATES] += 1.0
     return OK
