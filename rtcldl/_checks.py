@@ -6,12 +6,17 @@ argument, so a caller sees which of its inputs was wrong.
 """
 from __future__ import annotations
 
+import math
 import numbers
 from typing import Any
 
 import numpy as np
 
 F64 = np.dtype(np.float64)
+
+#: The one finiteness test of Python code (kernels use ``rtcldl.kernels._finite.isfinite``,
+#: which survives the fastmath flags).  False for NaN and +-inf.
+isfinite = math.isfinite
 
 
 def as_float_array(value: Any, name: str, ndim: int | None = None,
@@ -49,6 +54,18 @@ def as_float(value: Any, name: str, finite: bool = True) -> float:
     if finite and not np.isfinite(out):
         raise ValueError(f"{name} must be finite, got {out}")
     return out
+
+
+def as_error(value: Any, n_out: int, name: str = "error", finite: bool = True) -> np.ndarray:
+    """A closed-loop error as a float64 array of length 1 (broadcast) or ``n_out``.
+
+    A scalar, a 0-d or a length-1 array is one error for every output; a list,
+    a tuple or a 1-D array of another length must have ``n_out`` entries.
+    """
+    if isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray) and value.ndim == 1
+                                             and value.size != 1):
+        return as_float_array(value, name, shape=(n_out,), finite=finite)
+    return np.array([as_float(value, name, finite=finite)])
 
 
 def as_int(value: Any, name: str, minimum: int | None = None) -> int:

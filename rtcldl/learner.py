@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from . import kernels as _k
-from ._checks import F64, as_float, as_float_array, as_int, as_sos, pole_magnitudes
+from ._checks import F64, as_error, as_float_array, as_int, as_sos, isfinite, pole_magnitudes
 from ._io import load_npz, require, save_npz
 from .errors import DivergenceError
 from .filterbank import FilterBank
@@ -183,15 +183,12 @@ class ClosedLoopLearner:
         else:
             e = self._error_array(error)
             a = _tick_vec(self._state, self._layout, x, e)
-        if a - a != 0.0:
+        if not isfinite(a):
             self._raise_tick(x, error)
         return a
 
     def _error_array(self, error: Any) -> np.ndarray:
-        if isinstance(error, (list, tuple)) or (isinstance(error, np.ndarray) and error.ndim == 1
-                                                 and error.size != 1):
-            return as_float_array(error, "error", shape=(self.network.n_outputs,), finite=False)
-        return np.array([as_float(error, "error", finite=False)])
+        return as_error(error, self.network.n_outputs, finite=False)
 
     def _raise_tick(self, x: np.ndarray, error: Any) -> None:
         e = self._error_array(error)

@@ -25,7 +25,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from . import kernels as _k
-from ._checks import as_float, as_float_array, as_int, per_layer
+from ._checks import as_error, as_float, as_float_array, as_int, per_layer
 from ._io import load_npz, require, save_npz
 from ._netlayout import INITS, activation_code, build_layout, initial_weights, net_views
 from .errors import DivergenceError
@@ -201,11 +201,7 @@ class Network:
         or an ``(n_out,)`` array or list (one error per output).  Raises ``DivergenceError`` (weights
         unchanged) if the update would make a weight non-finite.
         """
-        if isinstance(error, (list, tuple)) or (isinstance(error, np.ndarray) and error.ndim == 1
-                                                 and error.size != 1):
-            e = as_float_array(error, "error", shape=(self.n_outputs,))
-        else:
-            e = np.array([as_float(error, "error")])
+        e = as_error(error, self.n_outputs)
         if self._scalars[L.NS_HAS_FORWARD] == 0.0:
             raise RuntimeError("learn() needs a forward pass first: call forward(u)")
         st = _k.network_learn(self._state, self._layout, e)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 
@@ -12,6 +13,10 @@ from golden_cases import CASES, NETS, build, case_name, digest, drive
 
 DATA = Path(__file__).parent / "data"
 GOLDEN = np.load(DATA / "golden.npz")
+
+# The recording is of compiled code (LLVM contracts a*b+c into one fma); interpreted
+# Python rounds twice, so these outputs are only defined with the JIT on.
+pytestmark = pytest.mark.skipif(numba.config.DISABLE_JIT, reason="golden outputs are compiled code's")
 
 
 @pytest.mark.parametrize("case", CASES, ids=case_name)

@@ -10,10 +10,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
-# Keeps NaN/Inf semantics (no "nnan"/"ninf"): a NaN pose must show up as NaN.
-FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
+from rtcldl.kernels._jit import kernel  # the package's one decorator and fastmath set
 
 #: Layout of the kernel's output buffer: ``out[OUT_E]`` is E, ``out[OUT_DARKEST]``
 #: the largest noise-free darkness, then the readings, then the predictors.
@@ -22,7 +19,7 @@ OUT_DARKEST = 1
 OUT_READINGS = 2
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@kernel
 def bilinear(img, u, v):
     """Bilinear value of ``img`` at pixel coordinates ``(u=col, v=row)`` with pixel centres
     at integers; outside the image (or at a NaN coordinate) the ground is bare (1.0)."""
@@ -42,7 +39,7 @@ def bilinear(img, u, v):
     return a * (1.0 - fv) + b * fv
 
 
-@njit(cache=True, fastmath=FASTMATH)
+@kernel
 def sense(img, local, par, x, y, theta, noise, row, out):
     """Read every ground sensor at pose ``(x, y, theta)``.
 

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from rtcldl._checks import as_float, as_int
+
 __all__ = ["rms", "mean_abs", "moving_average", "success_step"]
 
 
@@ -39,8 +41,7 @@ def moving_average(x: "np.typing.ArrayLike", window: int) -> np.ndarray:
     """Trailing moving average over full windows: element ``k`` averages ``x[k : k+window]``,
     i.e. it belongs to step ``k + window - 1``; the result has ``len(x) - window + 1`` elements."""
     a = _as_1d("x", x)
-    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
-        raise ValueError(f"window must be an int >= 1, got {window!r}")
+    window = as_int(window, "window", 1)
     if a.size < window:
         return np.empty(0)
     c = np.concatenate(([0.0], np.cumsum(a)))
@@ -63,13 +64,11 @@ def success_step(error: "np.typing.ArrayLike", reflex_mean_abs: float, *, window
     fraction : float
         Threshold as a fraction of ``reflex_mean_abs``.
     """
-    if not (isinstance(reflex_mean_abs, (int, float, np.floating)) and np.isfinite(reflex_mean_abs)
-            and reflex_mean_abs > 0):
+    if not as_float(reflex_mean_abs, "reflex_mean_abs") > 0:
         raise ValueError(f"reflex_mean_abs must be a finite number > 0, got {reflex_mean_abs!r}")
-    if not 0 < fraction:
+    if not as_float(fraction, "fraction") > 0:
         raise ValueError(f"fraction must be > 0, got {fraction!r}")
-    if isinstance(hold, bool) or not isinstance(hold, (int, np.integer)) or hold < 1:
-        raise ValueError(f"hold must be an int >= 1, got {hold!r}")
+    hold = as_int(hold, "hold", 1)
     ma = moving_average(np.abs(_as_1d("error", error)), window)
     ok = ma <= fraction * reflex_mean_abs
     if ok.size < hold:

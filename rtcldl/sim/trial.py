@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from rtcldl._checks import as_float, as_int
 from rtcldl.sim.config import LearnerConfig, SimConfig
 from rtcldl.sim.metrics import mean_abs, rms, success_step
 from rtcldl.sim.world import TrackLike, World
@@ -42,8 +43,7 @@ def make_learner(n_predictors: int, learning_rate: float, seed: int,
     import rtcldl
 
     lc = learner_config or LearnerConfig()
-    if isinstance(learning_rate, bool) or not isinstance(learning_rate, (int, float)) \
-            or not math.isfinite(learning_rate) or learning_rate < 0:
+    if as_float(learning_rate, "learning_rate") < 0:
         raise ValueError(f"learning_rate must be a finite number >= 0, got {learning_rate!r}")
     bank = rtcldl.FilterBank(n_channels=n_predictors, n_filters=lc.n_filters,
                              min_period=lc.min_period, max_period=lc.max_period, q=lc.q)
@@ -161,11 +161,8 @@ def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_ev
     """
     if not isinstance(world, World):
         raise TypeError(f"world must be a World, got {type(world).__name__}")
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
-        raise ValueError(f"steps must be an int >= 1, got {steps!r}")
-    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) \
-            or record_every < 1:
-        raise ValueError(f"record_every must be an int >= 1, got {record_every!r}")
+    steps = as_int(steps, "steps", 1)
+    record_every = as_int(record_every, "record_every", 1)
     from rtcldl import DivergenceError
 
     cfg = world.config

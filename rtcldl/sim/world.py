@@ -12,6 +12,7 @@ from typing import Union
 
 import numpy as np
 
+from rtcldl._checks import as_float, as_int, isfinite
 from rtcldl.sim import _kernels
 from rtcldl.sim.body import ENGINES, make_drive
 from rtcldl.sim.config import SimConfig
@@ -24,12 +25,7 @@ _NOISE_BLOCK = 2048  # noise rows drawn at once (one draw per block keeps the ti
 
 
 def _finite(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise TypeError(f"{name} must be a real number, got {type(value).__name__}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {v!r}")
-    return v
+    return as_float(value, name)
 
 
 class World:
@@ -64,8 +60,7 @@ class World:
             raise TypeError(f"config must be a SimConfig, got {type(config).__name__}")
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed must be a non-negative int, got {seed!r}")
+        seed = as_int(seed, "seed", 0)
         self.config = config
         self.track = Track.resolve(track)
         self.engine = engine
@@ -164,7 +159,7 @@ class World:
         lim = self._lim
         v_left = float(v_left)
         v_right = float(v_right)
-        if not (-1e300 < v_left < 1e300 and -1e300 < v_right < 1e300):  # cheap isfinite
+        if not (isfinite(v_left) and isfinite(v_right)):
             raise ValueError(f"wheel speeds must be finite, got v_left={v_left!r}, v_right={v_right!r}")
         if lim is not None:
             v_left = min(max(v_left, -lim), lim)

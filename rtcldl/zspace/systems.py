@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from rtcldl._checks import as_float, as_int
+
 def _control():
     import control  # lazy: ~1 s import, kept out of ``import rtcldl``
 
@@ -20,10 +22,8 @@ def _control():
 
 
 def _check_dt(dt: Any, name: str = "dt") -> float:
-    if isinstance(dt, bool) or not isinstance(dt, numbers.Real):
-        raise TypeError(f"{name} must be a positive real sample time, got {dt!r}")
-    dt = float(dt)
-    if not np.isfinite(dt) or dt <= 0.0:
+    dt = as_float(dt, name)
+    if dt <= 0.0:
         raise ValueError(f"{name} must be a positive finite sample time, got {dt!r}")
     return dt
 
@@ -61,10 +61,7 @@ def delay(n: int, dt: float = 1.0, gain: float = 1.0):
     -------
     control.TransferFunction
     """
-    if isinstance(n, bool) or not isinstance(n, numbers.Integral):
-        raise TypeError(f"n must be an integer number of ticks, got {n!r}")
-    if n < 0:
-        raise ValueError(f"n must be >= 0 (a causal delay), got {n}")
+    n = as_int(n, "n (a causal delay in ticks)", 0)
     gain = _check_gain(gain, "gain")
     den = np.zeros(int(n) + 1)
     den[0] = 1.0
@@ -91,10 +88,7 @@ def integrator(delay: int = 1, gain: float = 1.0, dt: float = 1.0):
     -------
     control.TransferFunction
     """
-    if isinstance(delay, bool) or not isinstance(delay, numbers.Integral):
-        raise TypeError(f"delay must be an integer number of ticks, got {delay!r}")
-    if delay < 0:
-        raise ValueError(f"delay must be >= 0, got {delay}")
+    delay = as_int(delay, "delay (in ticks)", 0)
     gain = _check_gain(gain, "gain")
     # gain z^-d / (1 - z^-1) = gain z / (z^d (z - 1)); keep it as polynomials in z.
     den = np.polymul([1.0, -1.0], np.r_[1.0, np.zeros(int(delay))])
@@ -104,12 +98,7 @@ def integrator(delay: int = 1, gain: float = 1.0, dt: float = 1.0):
 
 
 def _check_gain(g: Any, name: str) -> float:
-    if isinstance(g, bool) or not isinstance(g, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {g!r}")
-    g = float(g)
-    if not np.isfinite(g):
-        raise ValueError(f"{name} must be finite, got {g!r}")
-    return g
+    return as_float(g, name)
 
 
 def as_tf(sys: Any, dt: float | None = None, name: str = "sys"):
