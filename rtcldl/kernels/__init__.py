@@ -24,7 +24,7 @@ Object kernels (``state, layout`` first; one-tick and batch entry points):
 Status codes (``OK``, ``ERR_*``) live in ``rtcldl.kernels.layout``.
 """
 from . import layout
-from ._jit import FASTMATH, kernel
+from ._jit import FASTMATH, INTRINSICS, kernel
 from .activations import activate, activate_derivative
 from .dense import (
     backprop_deltas, backprop_update, backprop_update_c, bias_update, dense_forward, dense_update,
@@ -52,7 +52,8 @@ try:
     _cache_dir = learner_tick._cache._cache_path  # numba internals: best effort
 except AttributeError:  # pragma: no cover - a numba without this attribute
     _cache_dir = None
-_cachestamp.refresh(_Path(__file__).parent, _cache_dir)
+_cachestamp.refresh(_Path(__file__).parent, _cache_dir,
+                    extra="intrinsics=" + ",".join(sorted(INTRINSICS)))
 del _Path, _cache_dir
 
 ACTIVATIONS = {

@@ -1,7 +1,9 @@
 """``pow2(k)``: 2**k for an integral float k in the normal range, built from its bits.
 
 ``math.ldexp`` is a libm call that stops LLVM from vectorising a loop; writing
-the exponent field directly is one shift and one bitcast.
+the exponent field directly is one shift and one bitcast.  With
+``NUMBA_DISABLE_JIT=1``, or with ``pow2`` switched off (``RTCLDL_SIMD``, see
+``_jit``), it is ``math.ldexp`` (the same numbers: both are exact).
 """
 from __future__ import annotations
 
@@ -9,7 +11,10 @@ import math
 
 import numba
 
-if numba.config.DISABLE_JIT:
+from ._jit import INTRINSICS, kernel
+
+if numba.config.DISABLE_JIT or "pow2" not in INTRINSICS:
+    @kernel
     def pow2(k):
         """``2.0 ** k`` for integral -1022 <= k <= 1023 (NaN for NaN)."""
         return math.ldexp(1.0, int(k)) if k == k else math.nan

@@ -15,16 +15,19 @@ from pathlib import Path
 _STAMP = "rtcldl-kernels.stamp"
 
 
-def _stamp(src_dir: Path) -> str:
-    lines = []
+def _stamp(src_dir: Path, extra: str = "") -> str:
+    lines = [extra] if extra else []
     for p in sorted(src_dir.glob("*.py")):
         st = p.stat()
         lines.append(f"{p.name} {st.st_mtime_ns} {st.st_size}")
     return "\n".join(lines)
 
 
-def refresh(src_dir: Path, cache_dir: str | Path | None) -> bool:
+def refresh(src_dir: Path, cache_dir: str | Path | None, extra: str = "") -> bool:
     """Drop stale cache files of the kernels in ``src_dir``; True if it dropped any.
+
+    ``extra`` is part of the stamp too: a compile-time switch (the intrinsics in
+    use) that changes what the cached code contains.
 
     Best effort: an unreadable or read-only cache directory is left alone (numba
     then falls back to compiling, which is always correct for files it tracks).
@@ -33,7 +36,7 @@ def refresh(src_dir: Path, cache_dir: str | Path | None) -> bool:
         return False
     cache_dir = Path(cache_dir)
     try:
-        current = _stamp(src_dir)
+        current = _stamp(src_dir, extra)
         stamp_file = cache_dir / _STAMP
         if stamp_file.exists() and stamp_file.read_text() == current:
             return False

@@ -1,15 +1,51 @@
-"""The one place where rtcldl's kernels get their compiler flags.
+"""The one place where rtcldl's kernels get their compiler flags and intrinsic switch.
 
 ``FASTMATH`` lets LLVM reassociate and contract sums (so dot products
 vectorise) but keeps NaN/Inf semantics: ``nnan``/``ninf`` are left out on
 purpose, because the kernels detect non-finite inputs and diverging weights
-with ``x != x`` style tests that those two flags would fold away.
+with ordered-compare tests (``_finite``) that those two flags would fold away.
+
+``INTRINSICS`` is the set of hand-written LLVM intrinsics in use, read once
+from the environment variable ``RTCLDL_SIMD`` when ``rtcldl`` is imported:
+
+* unset or ``1``: all of them -- ``vector`` (eight-lane loads/stores/fma in
+  ``_simd``), ``pow2`` (``_bits``) and ``views`` (borrowed views, ``_views``);
+* ``0``: none; every vector path runs its scalar twin, ``pow2`` is
+  ``math.ldexp`` and the views are ordinary slices.  The results are the same
+  bit for bit (tested); only the speed differs.  This is the way out if a
+  numba release breaks the internals the intrinsics rest on;
+* a comma-separated subset, e.g. ``views,pow2``: only those (for measuring
+  each intrinsic's share of a tick).
+
+Changing the switch recompiles the kernels once (the cache stamp includes it).
 """
 from __future__ import annotations
+
+import os
 
 from numba import njit
 
 FASTMATH: frozenset[str] = frozenset({"nsz", "arcp", "contract", "afn", "reassoc"})
+
+_ALL_INTRINSICS = ("vector", "pow2", "views")
+
+
+def _intrinsics(value: str | None) -> frozenset[str]:
+    """Parse ``RTCLDL_SIMD`` (see the module docstring)."""
+    value = "1" if value is None else value.strip()
+    if value in ("", "1"):
+        return frozenset(_ALL_INTRINSICS)
+    if value == "0":
+        return frozenset()
+    parts = frozenset(p.strip() for p in value.split(",") if p.strip())
+    unknown = parts - set(_ALL_INTRINSICS)
+    if unknown:
+        raise ValueError(f"RTCLDL_SIMD: unknown intrinsics {sorted(unknown)}; use 0, 1 or a "
+                         f"comma-separated subset of {list(_ALL_INTRINSICS)}")
+    return parts
+
+
+INTRINSICS: frozenset[str] = _intrinsics(os.environ.get("RTCLDL_SIMD"))
 
 
 def kernel(fn=None, *, inline: bool = False):

@@ -15,16 +15,21 @@ directly: a row of 11 is one full and one masked load.
 
 ``a`` is any C-contiguous float64 array; ``off`` counts elements from its
 start, with no bounds check (the callers' loops keep ``off + n`` inside).
-With ``NUMBA_DISABLE_JIT=1`` the same functions are NumPy code.
+With ``NUMBA_DISABLE_JIT=1`` the same functions are NumPy code.  ``ENABLED``
+is False when ``vector`` is switched off (``RTCLDL_SIMD``, see ``_jit``): then
+the kernels use their scalar twins and nothing here is compiled.
 """
 from __future__ import annotations
 
 import numba
 import numpy as np
 
-WIDTH = 8
+from ._jit import INTRINSICS
 
-if numba.config.DISABLE_JIT:
+WIDTH = 8
+ENABLED = "vector" in INTRINSICS
+
+if numba.config.DISABLE_JIT or not ENABLED:
     def vload(a, off, n):
         v = np.zeros(WIDTH)
         k = max(0, min(n, WIDTH))

@@ -9,17 +9,22 @@ memory alive for the duration of the kernel call.  They are for use inside
 kernels only and must never be returned to Python; the public kernels that
 hand views back (``bank_output``, ``network_output``, ...) use ordinary
 slices.  There is no bounds check: the layouts that feed them are built and
-checked in Python.  With ``NUMBA_DISABLE_JIT=1`` plain NumPy slicing is used.
+checked in Python.  With ``NUMBA_DISABLE_JIT=1``, or with ``views`` switched
+off (``RTCLDL_SIMD``, see ``_jit``), they are ordinary slices.
 """
 from __future__ import annotations
 
 import numba
 
-if numba.config.DISABLE_JIT:
+from ._jit import INTRINSICS, kernel
+
+if numba.config.DISABLE_JIT or "views" not in INTRINSICS:
+    @kernel
     def view1d(a, off, n):
         """``a[off:off + n]``."""
         return a[off:off + n]
 
+    @kernel
     def view2d(a, off, n, m):
         """``a[off:off + n*m].reshape(n, m)``."""
         return a[off:off + n * m].reshape((n, m))

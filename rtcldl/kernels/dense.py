@@ -7,6 +7,7 @@ assemble other topologies from them.
 from __future__ import annotations
 
 from ._jit import kernel
+from ._simd import ENABLED as SIMD_ENABLED
 from ._simd import WIDTH, vfma, vload, vsplat, vstore
 from .activations import activate_all, activate_derivative
 
@@ -125,30 +126,52 @@ def backprop_update(W, x, d_next, eta, act, s, y, d):
         d[j] *= activate_derivative(act, s[j], y[j])
 
 
-@kernel
-def backprop_update_c(W, x, d_next, eta, act, s, y, d):
-    """``backprop_update`` for C-contiguous arrays, eight columns at a time.
+if SIMD_ENABLED:
+    @kernel
+    def backprop_update_c(W, x, d_next, eta, act, s, y, d):
+        """``backprop_update`` for C-contiguous arrays, eight columns at a time.
 
-    The network kernels use this one (their layers are C-contiguous views).
-    Each lane does the same multiply-adds in the same order as
-    ``backprop_update`` (``w * d_k + acc`` and ``c * x_j + w``, one rounding
-    each, as LLVM contracts the scalar loop), so both give the same numbers
-    (tested).  On the robot net's 11-wide rows this kernel alone measured
-    2.6x faster than the loop LLVM vectorises itself, the whole tick 9-14 %.
-    """
-    n_next, n = W.shape
-    for jb in range(0, n, WIDTH):
-        cnt = n - jb
-        xv = vload(x, jb, cnt)
-        acc = vsplat(0.0)
-        for k in range(n_next):
-            dk = d_next[k]
-            w = vload(W, k * n + jb, cnt)
-            acc = vfma(w, vsplat(dk), acc)
-            vstore(W, k * n + jb, cnt, vfma(xv, vsplat(eta * dk), w))
-        vstore(d, jb, cnt, acc)
-    for j in range(n):
-        d[j] *= activate_derivative(act, s[j], y[j])
+        The network kernels use this one (their layers are C-contiguous views).
+        Each lane does the same multiply-adds in the same order as
+        ``backprop_update`` (``w * d_k + acc`` and ``c * x_j + w``, one rounding
+        each, as LLVM contracts the scalar loop), so both give the same numbers
+        (tested).  With ``RTCLDL_SIMD=0`` this name is ``backprop_update``'s body.
+
+        Parameters
+        ----------
+        W : (n_next, n) float64, C-contiguous
+            Weights of the layer above, updated in place.
+        x : (n,) float64
+            That layer's input (this layer's ``y``).
+        d_next : (n_next,) float64
+            Deltas of the layer above.
+        eta : float
+            Its learning rate.
+        act : int
+            Activation code of this layer.
+        s, y : (n,) float64
+            This layer's pre-activations and activations.
+        d : (n,) float64
+            Written: this layer's deltas.
+        """
+        n_next, n = W.shape
+        for jb in range(0, n, WIDTH):
+            cnt = n - jb
+            xv = vload(x, jb, cnt)
+            acc = vsplat(0.0)
+            for k in range(n_next):
+                dk = d_next[k]
+                w = vload(W, k * n + jb, cnt)
+                acc = vfma(w, vsplat(dk), acc)
+                vstore(W, k * n + jb, cnt, vfma(xv, vsplat(eta * dk), w))
+            vstore(d, jb, cnt, acc)
+        for j in range(n):
+            d[j] *= activate_derivative(act, s[j], y[j])
+else:
+    @kernel
+    def backprop_update_c(W, x, d_next, eta, act, s, y, d):
+        """``backprop_update`` (``RTCLDL_SIMD=0``: the scalar twin of the eight-lane kernel)."""
+        backprop_update(W, x, d_next, eta, act, s, y, d)
 
 
 @kernel

@@ -1,0 +1,191 @@
+"""The intrinsic layer tested directly: borrowed views, masked vector loads/stores, pow2.
+
+Each contract is checked against whatever implementation is active: the LLVM
+intrinsics (default), their scalar twins (``RTCLDL_SIMD=0``), or plain Python
+(``NUMBA_DISABLE_JIT=1``).
+"""
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+
+import numba
+import numpy as np
+import pytest
+
+from rtcldl.kernels import _jit, _simd
+from rtcldl.kernels._bits import pow2
+from rtcldl.kernels._jit import kernel
+from rtcldl.kernels._views import view1d, view2d
+
+JIT = not numba.config.DISABLE_JIT
+
+
+# --- views --------------------------------------------------------------------------
+@kernel
+def _write_through_1d(a, off, n, value):
+    v = view1d(a, off, n)
+    for i in range(v.shape[0]):
+        v[i] = value + i
+    return v.shape[0]
+
+
+@kernel
+def _write_through_2d(a, off, n, m):
+    v = view2d(a, off, n, m)
+    for j in range(n):
+        for i in range(m):
+            v[j, i] = 10.0 * j + i
+    return v.shape[0], v.shape[1], v.strides[0], v.strides[1]
+
+
+@kernel
+def _views_alias(a, off):
+    # two views of the same memory see each other's writes
+    u = view1d(a, off, 4)
+    w = view2d(a, off, 2, 2)
+    u[3] = 7.5
+    return w[1, 1]
+
+
+@kernel
+def _int_view_sum(layout, off, n):
+    v = view1d(layout, off, n)
+    t = 0
+    for i in range(v.shape[0]):
+        t += v[i]
+    return t
+
+
+@pytest.mark.parametrize("off,n", [(0, 0), (0, 1), (0, 5), (3, 4), (7, 5), (12, 0), (11, 1)])
+def test_view1d_writes_exactly_its_slice(off, n):
+    a = np.full(12, -1.0)
+    assert _write_through_1d(a, off, n, 100.0) == n
+    want = np.full(12, -1.0)
+    want[off:off + n] = 100.0 + np.arange(n)
+    np.testing.assert_array_equal(a, want)
+
+
+@pytest.mark.parametrize("off,n,m", [(0, 3, 4), (2, 2, 5), (5, 1, 7), (12, 0, 3), (0, 4, 3)])
+def test_view2d_shape_strides_and_row_major_order(off, n, m):
+    a = np.full(12, -1.0)
+    shape0, shape1, st0, st1 = _write_through_2d(a, off, n, m)
+    assert (shape0, shape1) == (n, m)
+    assert (st0, st1) == (8 * m, 8)
+    want = np.full(12, -1.0)
+    want[off:off + n * m] = (10.0 * np.arange(n)[:, None] + np.arange(m)).ravel()
+    np.testing.assert_array_equal(a, want)
+
+
+def test_views_of_one_array_alias():
+    a = np.zeros(10)
+    assert _views_alias(a, 2) == 7.5
+    assert a[5] == 7.5 and np.count_nonzero(a) == 1
+
+
+def test_view1d_of_an_int64_layout():
+    lay = np.arange(20, dtype=np.int64)
+    assert _int_view_sum(lay, 15, 5) == sum(range(15, 20))
+
+
+# --- masked vector loads and stores ---------------------------------------------------
+vector = pytest.mark.skipif(JIT and not _simd.ENABLED,
+                            reason="vector intrinsics switched off (RTCLDL_SIMD)")
+
+
+@kernel
+def _load_store(src, off, n, dst, doff):
+    v = _simd.vload(src, off, n)
+    _simd.vstore(dst, doff, n, _simd.vfma(v, _simd.vsplat(2.0), _simd.vsplat(1.0)))
+    # every lane, including those >= n (which must have loaded as 0)
+    full = np.empty(_simd.WIDTH)
+    _simd.vstore(full, 0, _simd.WIDTH, v)
+    return full
+
+
+@vector
+@pytest.mark.parametrize("n", range(10))
+@pytest.mark.parametrize("end", ["start", "end"])
+def test_masked_load_and_store_touch_only_n_elements(n, end):
+    size = 9
+    src = np.arange(1.0, size + 1.0)
+    k = min(n, _simd.WIDTH)
+    off = 0 if end == "start" else size - k   # flush with either end of the array
+    dst = np.full(size, -5.0)
+    lanes = _load_store(src, off, n, dst, off)
+    want_lanes = np.zeros(_simd.WIDTH)
+    want_lanes[:k] = src[off:off + k]
+    np.testing.assert_array_equal(lanes, want_lanes)       # lanes >= n read as 0
+    want = np.full(size, -5.0)
+    want[off:off + k] = 2.0 * src[off:off + k] + 1.0
+    np.testing.assert_array_equal(dst, want)               # nothing outside written
+
+
+@vector
+def test_masked_ops_on_a_2d_array_count_flat_elements():
+    W = np.arange(12.0).reshape(3, 4)
+    out = np.zeros((3, 4))
+    _load_store(W, 5, 3, out, 5)          # flat elements 5, 6, 7 = row 1, columns 1..3
+    want = np.zeros((3, 4))
+    want.ravel()[5:8] = 2.0 * W.ravel()[5:8] + 1.0
+    np.testing.assert_array_equal(out, want)
+
+
+@kernel
+def _fma(a, b, c):
+    out = np.empty(_simd.WIDTH)
+    _simd.vstore(out, 0, _simd.WIDTH, _simd.vfma(_simd.vload(a, 0, 8), _simd.vload(b, 0, 8),
+                                                 _simd.vload(c, 0, 8)))
+    return out
+
+
+@vector
+@pytest.mark.skipif(not JIT, reason="Python has no fused multiply-add before 3.13")
+def test_vfma_rounds_once():
+    # (1 + 2^-30)^2 - (1 + 2^-29) = 2^-60 exactly with one rounding, 0 with two
+    a = np.full(8, 1.0 + 2.0 ** -30)
+    c = np.full(8, -(1.0 + 2.0 ** -29))
+    np.testing.assert_array_equal(_fma(a, a, c), np.full(8, 2.0 ** -60))
+
+
+# --- pow2 --------------------------------------------------------------------------
+@kernel
+def _pow2_all(ks, out):
+    for i in range(ks.shape[0]):
+        out[i] = pow2(ks[i])
+
+
+def test_pow2_is_exact_over_the_normal_range():
+    ks = np.arange(-1022.0, 1024.0)
+    out = np.empty_like(ks)
+    _pow2_all(ks, out)
+    want = np.array([math.ldexp(1.0, int(k)) for k in ks])
+    np.testing.assert_array_equal(out, want)
+    assert out[0] == 2.2250738585072014e-308 and out[-1] == 8.98846567431158e307
+
+
+# --- the switch ----------------------------------------------------------------------
+@pytest.mark.parametrize("value,want", [
+    (None, {"vector", "pow2", "views"}), ("1", {"vector", "pow2", "views"}), ("0", set()),
+    ("views, pow2", {"views", "pow2"}), ("vector", {"vector"})])
+def test_switch_parsing(value, want):
+    assert _jit._intrinsics(value) == want
+
+
+def test_switch_rejects_unknown_names():
+    with pytest.raises(ValueError, match="RTCLDL_SIMD"):
+        _jit._intrinsics("avx512")
+
+
+@pytest.mark.skipif(not JIT, reason="checks the compiled kernels")
+def test_switch_off_routes_to_scalar_twins_in_a_fresh_interpreter():
+    code = ("from rtcldl.kernels import _jit, _simd, dense, _views;"
+            "print(sorted(_jit.INTRINSICS), _simd.ENABLED,"
+            " dense.backprop_update_c.py_func.__doc__.startswith('``backprop_update`` (``RTCLDL'),"
+            " type(_views.view1d).__name__)")
+    env = dict(os.environ, RTCLDL_SIMD="0")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["[]", "False", "True", "CPUDispatcher"]
