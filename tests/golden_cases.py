@@ -4,9 +4,11 @@ Each case builds one of the paper's two nets (simulation: 8 x 5 filters ->
 [12, 6, 1]; robot: 48 x 5 filters -> 11 hidden layers of 11 -> 3 with
 ``c = [1, 3, 5]``), feeds it 1000 ticks of seeded random predictors and
 errors with learning on, and records ``A_P`` and the final learner state.
-``python tests/golden_cases.py`` rewrote ``tests/data/golden.npz``; it was run
-once, on the code before the layout refactor, and must not be re-run to make
-a failing golden test pass.
+``python tests/golden_cases.py`` wrote ``tests/data/golden-llvm<N>.npz``; it was
+run once per toolchain (numba 0.68 / LLVM 22 and numba 0.60 / LLVM 14), on the
+code before the layout refactor, and must not be re-run to make a failing
+golden test pass.  The bits depend on the LLVM version: with ``reassoc`` and
+``contract`` it may order and fuse sums differently.
 """
 from __future__ import annotations
 
@@ -65,6 +67,12 @@ def digest(a: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(a, dtype=np.float64).tobytes()).hexdigest()
 
 
+def golden_path() -> Path:
+    import llvmlite.binding
+
+    return Path(__file__).parent / "data" / f"golden-llvm{llvmlite.binding.llvm_version_info[0]}.npz"
+
+
 def record(path: Path) -> None:
     arrays = {}
     for case in CASES:
@@ -83,5 +91,4 @@ def record(path: Path) -> None:
 
 
 if __name__ == "__main__":
-    record(Path(sys.argv[1]) if len(sys.argv) > 1 else
-           Path(__file__).parent / "data" / "golden.npz")
+    record(Path(sys.argv[1]) if len(sys.argv) > 1 else golden_path())
