@@ -32,8 +32,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-import rtcldl  # noqa: E402
 from naive import naive_learner_from  # noqa: E402  (the tests' NumPy twin)
+
+import rtcldl  # noqa: E402
 
 NETS = {
     # name: (channels, filters, min_period, max_period, layers, output weights)

@@ -3,8 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import ACTIVATIONS
-from .kernels import layout as L
+from .kernels import ACTIVATIONS, layout as L
 
 INITS = ("uniform", "uniform_symmetric", "normal", "ones", "zeros")
 

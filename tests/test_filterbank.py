@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from naive import (
+    NaiveBank,
+    assert_same,
+    impulse_duration_above,
+    naive_bank_frequencies,
+    naive_bank_run,
+    naive_lowpass_coeffs,
+    snapshot,
+)
 from scipy.signal import sosfilt
 
 import rtcldl
-from naive import (
-    NaiveBank, assert_same, impulse_duration_above, naive_bank_frequencies, naive_bank_run,
-    naive_lowpass_coeffs, snapshot,
-)
 from rtcldl import FilterBank, bank_frequencies, lowpass_sos
 
 GOLDEN = [  # f, a1, a2, b0 (Q = 0.51, T 3..10, K = 5)

@@ -7,9 +7,9 @@ from pathlib import Path
 import numba
 import numpy as np
 import pytest
+from golden_cases import CASES, NETS, build, case_name, digest, drive, golden_path
 
 import rtcldl
-from golden_cases import CASES, NETS, build, case_name, digest, drive, golden_path
 
 DATA = Path(__file__).parent / "data"
 GOLDEN = np.load(golden_path()) if golden_path().exists() else None

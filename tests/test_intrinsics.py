@@ -180,12 +180,14 @@ def test_switch_rejects_unknown_names():
 
 
 @pytest.mark.skipif(not JIT, reason="checks the compiled kernels")
-def test_switch_off_routes_to_scalar_twins_in_a_fresh_interpreter():
+def test_switch_off_routes_to_scalar_twins_in_a_fresh_interpreter(tmp_path):
     code = ("from rtcldl.kernels import _jit, _simd, dense, _views;"
             "print(sorted(_jit.INTRINSICS), _simd.ENABLED,"
             " dense.backprop_update_c.py_func.__doc__.startswith('``backprop_update`` (``RTCLDL'),"
             " type(_views.view1d).__name__)")
-    env = dict(os.environ, RTCLDL_SIMD="0")
+    # its own numba cache: the switch is part of the cache stamp, and flipping the shared
+    # cache's stamp would make the next run recompile everything
+    env = dict(os.environ, RTCLDL_SIMD="0", NUMBA_CACHE_DIR=str(tmp_path))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True).stdout.split()
     assert out == ["[]", "False", "True", "CPUDispatcher"]

@@ -11,10 +11,10 @@ import math
 import numba
 import numpy as np
 import pytest
+from naive import assert_same, max_abs, naive_learner_from, snapshot
 from numba import njit
 
 import rtcldl
-from naive import assert_same, max_abs, naive_learner_from, snapshot
 from rtcldl import kernels as K
 from rtcldl.kernels import layout as L
 

@@ -12,13 +12,20 @@ from __future__ import annotations
 import numba
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
+from naive import (
+    NaiveNet,
+    assert_same,
+    max_abs,
+    naive_network_forward,
+    naive_network_learn,
+    naive_network_propagate,
+    naive_network_run,
+    snapshot,
+)
 from numba import njit
 
-from hypothesis import given, settings, strategies as st
-
 import rtcldl
-from naive import NaiveNet, assert_same, max_abs, naive_network_forward, naive_network_learn, \
-    naive_network_propagate, naive_network_run, snapshot
 from rtcldl import kernels as K
 from rtcldl.kernels import layout as L
 

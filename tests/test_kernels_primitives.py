@@ -13,13 +13,23 @@ import math
 import numba
 import numpy as np
 import pytest
+from naive import (
+    ACT_NAMES,
+    naive_activate,
+    naive_activate_derivative,
+    naive_backprop_deltas,
+    naive_bias_update,
+    naive_delay_bank_step,
+    naive_dense_forward,
+    naive_dense_update,
+    naive_local_deltas,
+    naive_output_deltas,
+    naive_sos_bank_step,
+    naive_sos_filter_step,
+    ulp_diff,
+)
 from numba import njit
 
-from naive import (
-    ACT_NAMES, naive_activate, naive_activate_derivative, naive_backprop_deltas,
-    naive_bias_update, naive_delay_bank_step, naive_dense_forward, naive_dense_update,
-    naive_local_deltas, naive_output_deltas, naive_sos_bank_step, naive_sos_filter_step, ulp_diff,
-)
 from rtcldl import kernels as K
 from rtcldl.kernels import layout as L
 

@@ -6,12 +6,11 @@ import math
 
 import numpy as np
 import pytest
+from naive import assert_same, max_abs, naive_learner_from, snapshot
 from scipy.signal import lfilter, sosfilt
 
 import rtcldl
-from naive import assert_same, max_abs, naive_learner_from, snapshot
-from rtcldl import ClosedLoopLearner, DivergenceError, FilterBank, Network, error_filter_sos
-from rtcldl import kernels as K
+from rtcldl import ClosedLoopLearner, DivergenceError, FilterBank, Network, error_filter_sos, kernels as K
 
 EF = ([0.5, 0.3], [1.0, -0.4])
 

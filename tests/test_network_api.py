@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from naive import assert_same, snapshot
+
 from rtcldl import DivergenceError, Network
 
 

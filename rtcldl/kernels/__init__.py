@@ -23,30 +23,51 @@ Object kernels (``state, layout`` first; one-tick and batch entry points):
 
 Status codes (``OK``, ``ERR_*``) live in ``rtcldl.kernels.layout``.
 """
-from . import layout
-from ._jit import FASTMATH, INTRINSICS, kernel
-from .activations import activate, activate_derivative
-from .dense import (
-    backprop_deltas, backprop_update, backprop_update_c, bias_update, dense_forward, dense_update,
-    local_deltas, local_update, output_deltas,
-)
-from .filterbank import (
-    bank_check, bank_output, bank_run, bank_step, delay_bank_step, sos_bank_step,
-)
-from .learner import (
-    learner_check, learner_clear_status, learner_parts, learner_run, learner_status,
-    learner_tick, learner_tick_vec, sos_filter_step,
-)
-from .learn import network_learn, network_learn_stored, network_run
-from .network import (
-    layer_input, layer_views, network_apply, network_error, network_forward, network_output,
-    network_propagate,
-)
-
 # Before any kernel is called (numba loads caches lazily, on first call).
 from pathlib import Path as _Path
 
-from . import _cachestamp
+from . import _cachestamp, layout
+from ._jit import FASTMATH, INTRINSICS, kernel
+from .activations import activate, activate_derivative
+from .dense import (
+    backprop_deltas,
+    backprop_update,
+    backprop_update_c,
+    bias_update,
+    dense_forward,
+    dense_update,
+    local_deltas,
+    local_update,
+    output_deltas,
+)
+from .filterbank import (
+    bank_check,
+    bank_output,
+    bank_run,
+    bank_step,
+    delay_bank_step,
+    sos_bank_step,
+)
+from .learn import network_learn, network_learn_stored, network_run
+from .learner import (
+    learner_check,
+    learner_clear_status,
+    learner_parts,
+    learner_run,
+    learner_status,
+    learner_tick,
+    learner_tick_vec,
+    sos_filter_step,
+)
+from .network import (
+    layer_input,
+    layer_views,
+    network_apply,
+    network_error,
+    network_forward,
+    network_output,
+    network_propagate,
+)
 
 try:
     _cache_dir = learner_tick._cache._cache_path  # numba internals: best effort

@@ -14,7 +14,6 @@ import math
 
 from ._jit import kernel
 
-
 _DBL_MAX = 1.7976931348623157e308
 
 

@@ -7,8 +7,7 @@ assemble other topologies from them.
 from __future__ import annotations
 
 from ._jit import kernel
-from ._simd import ENABLED as SIMD_ENABLED
-from ._simd import WIDTH, vfma, vload, vsplat, vstore
+from ._simd import ENABLED as SIMD_ENABLED, WIDTH, vfma, vload, vsplat, vstore
 from .activations import activate_all, activate_derivative
 
 

@@ -12,8 +12,16 @@ from ._finite import all_finite
 from ._jit import kernel
 from ._views import view1d, view2d
 from .layout import (
-    BANK_KIND, BANK_NCH, BANK_NF, BANK_OFF_COEF, BANK_OFF_OUT, BANK_OFF_STATE,
-    ERR_X_NONFINITE, ERR_X_SHAPE, KIND_IIR, OK,
+    BANK_KIND,
+    BANK_NCH,
+    BANK_NF,
+    BANK_OFF_COEF,
+    BANK_OFF_OUT,
+    BANK_OFF_STATE,
+    ERR_X_NONFINITE,
+    ERR_X_SHAPE,
+    KIND_IIR,
+    OK,
 )
 
 

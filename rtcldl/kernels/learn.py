@@ -24,13 +24,35 @@ from ._finite import abssum, all_finite
 from ._jit import kernel
 from .dense import backprop_update_c, bias_update, dense_update, local_update
 from .layout import (
-    ERR_E_NONFINITE, ERR_E_SHAPE, ERR_NO_FORWARD, LAY_ACT, LAY_BIAS, NET_NLAYERS, NET_NOUT,
-    NET_PROP, NS_HAS_FORWARD, NS_UPDATES, OK, PAR_ETA, PAR_ETA_B, PAR_STEP, PAR_WBOUND,
+    ERR_E_NONFINITE,
+    ERR_E_SHAPE,
+    ERR_NO_FORWARD,
+    LAY_ACT,
+    LAY_BIAS,
+    NET_NLAYERS,
+    NET_NOUT,
+    NET_PROP,
+    NS_HAS_FORWARD,
+    NS_UPDATES,
+    OK,
+    PAR_ETA,
+    PAR_ETA_B,
+    PAR_STEP,
+    PAR_WBOUND,
     PROP_BACKPROP,
 )
 from .network import (
-    _SAFE, _hidden_deltas, _input, _layer_arrays, _layer_record, _net_arrays, _output,
-    _output_deltas, _step_bound, network_apply, network_forward,
+    _SAFE,
+    _hidden_deltas,
+    _input,
+    _layer_arrays,
+    _layer_record,
+    _net_arrays,
+    _output,
+    _output_deltas,
+    _step_bound,
+    network_apply,
+    network_forward,
 )
 
 

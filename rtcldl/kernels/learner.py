@@ -20,10 +20,31 @@ from ._jit import kernel
 from ._views import view1d, view2d
 from .filterbank import _bank_advance, _bank_arrays, bank_check
 from .layout import (
-    ERR_E_NONFINITE, ERR_E_SHAPE, ERR_OUTPUT_NONFINITE, LRN_LAG, LRN_LEN_BANK, LRN_LEN_NET,
-    LRN_LLEN_BANK, LRN_LLEN_NET, LRN_LOFF_BANK, LRN_LOFF_NET, LRN_NOUT, LRN_NSEC, LRN_OFF_BANK,
-    LRN_OFF_C, LRN_OFF_EFCOEF, LRN_OFF_EFSTATE, LRN_OFF_NET, LRN_OFF_SCALARS, LS_ERROR_SLOT,
-    LS_LEARNING, LS_LEN, LS_STATUS, LS_TICKS, NS_HAS_FORWARD, OK,
+    ERR_E_NONFINITE,
+    ERR_E_SHAPE,
+    ERR_OUTPUT_NONFINITE,
+    LRN_LAG,
+    LRN_LEN_BANK,
+    LRN_LEN_NET,
+    LRN_LLEN_BANK,
+    LRN_LLEN_NET,
+    LRN_LOFF_BANK,
+    LRN_LOFF_NET,
+    LRN_NOUT,
+    LRN_NSEC,
+    LRN_OFF_BANK,
+    LRN_OFF_C,
+    LRN_OFF_EFCOEF,
+    LRN_OFF_EFSTATE,
+    LRN_OFF_NET,
+    LRN_OFF_SCALARS,
+    LS_ERROR_SLOT,
+    LS_LEARNING,
+    LS_LEN,
+    LS_STATUS,
+    LS_TICKS,
+    NS_HAS_FORWARD,
+    OK,
 )
 from .learn import network_learn_stored
 from .network import _forward, _net_arrays, _output

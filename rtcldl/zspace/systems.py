@@ -15,6 +15,7 @@ import numpy as np
 
 from rtcldl._checks import as_float, as_int
 
+
 def _control():
     import control  # lazy: ~1 s import, kept out of ``import rtcldl``
 
