@@ -1,27 +1,30 @@
 """Numba kernels of rtcldl: plain functions on plain arrays.
 
-Every kernel here is an ``@njit(cache=True)`` function that a user can call
-from Python or from their own ``@njit`` code.  Objects of the library
-(``FilterBank``, ``Network``, ``ClosedLoopLearner``) keep all their numbers in
-one flat float64 ``state`` array plus an int64 ``layout`` array; their
-``kernel_args`` attribute hands you that pair.
+Every kernel is an ``@njit(cache=True)`` function (made by ``kernel``, with
+the package's one fastmath set ``FASTMATH``) that a user can call from Python
+or from their own ``@njit`` code.  The objects of the library (``FilterBank``,
+``Network``, ``ClosedLoopLearner``) keep all their numbers in one flat float64
+``state`` array plus an int64 ``layout`` array; their ``kernel_args``
+attribute hands you that pair.  Where each number lives is declared once, in
+``rtcldl.kernels.layout``; status codes (``OK``, ``ERR_*``) live there too.
 
-Layers of kernels
------------------
-Primitives (arrays in, arrays out):
-    ``sos_bank_step``, ``delay_bank_step``, ``sos_filter_step``,
-    ``activate``, ``activate_derivative``, ``dense_forward``, ``output_deltas``,
-    ``backprop_deltas``, ``local_deltas``, ``dense_update``, ``bias_update``,
-    ``backprop_update``/``local_update`` (deltas and update in one pass; ``backprop_update_c``
-    is the same for C-contiguous arrays in eight-lane vectors, as the network kernels use).
-Object kernels (``state, layout`` first; one-tick and batch entry points):
+The names below (``__all__``) are the stable public tier.  Helpers the
+library itself uses (``rtcldl.kernels.internal``) may change between releases.
+
+Primitives (arrays in, arrays out)
+    filter bank: ``sos_bank_step``, ``delay_bank_step``, ``sos_filter_step``;
+    one dense layer: ``activate``, ``activate_derivative``, ``dense_forward``,
+    ``output_deltas``, ``backprop_deltas``, ``local_deltas``, ``dense_update``,
+    ``bias_update``, ``backprop_update``/``local_update`` (deltas and update in one pass).
+Object kernels (``state, layout`` first; a one-tick and a batch entry point each)
     filter bank: ``bank_step``, ``bank_output``, ``bank_run``;
     network: ``network_forward``, ``network_output``, ``network_propagate``,
     ``network_apply``, ``network_learn``, ``network_run``, ``layer_views``;
-    learner (fused tick): ``learner_tick``, ``learner_tick_vec``,
-    ``learner_run``, ``learner_check``, ``learner_status``.
+    learner (fused tick): ``learner_tick``, ``learner_tick_vec``, ``learner_run``,
+    ``learner_check``, ``learner_status``, ``learner_parts``.
 
-Status codes (``OK``, ``ERR_*``) live in ``rtcldl.kernels.layout``.
+The path of one tick, from ``ClosedLoopLearner.step`` to the arithmetic, is
+drawn at the top of ``rtcldl/kernels/learner.py``.
 """
 # Before any kernel is called (numba loads caches lazily, on first call).
 from pathlib import Path as _Path
@@ -32,7 +35,6 @@ from .activations import activate, activate_derivative
 from .dense import (
     backprop_deltas,
     backprop_update,
-    backprop_update_c,
     bias_update,
     dense_forward,
     dense_update,
@@ -40,18 +42,10 @@ from .dense import (
     local_update,
     output_deltas,
 )
-from .filterbank import (
-    bank_check,
-    bank_output,
-    bank_run,
-    bank_step,
-    delay_bank_step,
-    sos_bank_step,
-)
-from .learn import network_learn, network_learn_stored, network_run
+from .filterbank import bank_output, bank_run, bank_step, delay_bank_step, sos_bank_step
+from .learn import network_learn, network_run
 from .learner import (
     learner_check,
-    learner_clear_status,
     learner_parts,
     learner_run,
     learner_status,
@@ -59,15 +53,7 @@ from .learner import (
     learner_tick_vec,
     sos_filter_step,
 )
-from .network import (
-    layer_input,
-    layer_views,
-    network_apply,
-    network_error,
-    network_forward,
-    network_output,
-    network_propagate,
-)
+from .network import layer_views, network_apply, network_forward, network_output, network_propagate
 
 try:
     _cache_dir = learner_tick._cache._cache_path  # numba internals: best effort
@@ -85,15 +71,28 @@ ACTIVATIONS = {
 }
 PROPAGATIONS = {"backprop": layout.PROP_BACKPROP, "local": layout.PROP_LOCAL}
 
+# The stable public tier.
 __all__ = [
     "FASTMATH", "kernel", "layout", "ACTIVATIONS", "PROPAGATIONS",
-    "activate", "activate_derivative",
-    "dense_forward", "output_deltas", "backprop_deltas", "local_deltas", "dense_update",
-    "bias_update", "backprop_update", "backprop_update_c", "local_update",
-    "sos_bank_step", "delay_bank_step", "bank_check", "bank_step", "bank_output", "bank_run",
-    "layer_views", "layer_input", "network_forward", "network_output", "network_error",
-    "network_propagate", "network_apply", "network_learn", "network_learn_stored",
-    "network_run",
-    "sos_filter_step", "learner_parts", "learner_check", "learner_status",
-    "learner_clear_status", "learner_tick", "learner_tick_vec", "learner_run",
+    # primitives
+    "sos_bank_step", "delay_bank_step", "sos_filter_step",
+    "activate", "activate_derivative", "dense_forward", "output_deltas", "backprop_deltas",
+    "local_deltas", "dense_update", "bias_update", "backprop_update", "local_update",
+    # object kernels
+    "bank_step", "bank_output", "bank_run",
+    "network_forward", "network_output", "network_propagate", "network_apply", "network_learn",
+    "network_run", "layer_views",
+    "learner_tick", "learner_tick_vec", "learner_run", "learner_check", "learner_status",
+    "learner_parts",
 ]
+
+# The internal tier, also importable from here as before.
+from . import internal  # noqa: E402, F401
+from .internal import (  # noqa: E402, F401
+    backprop_update_c,
+    bank_check,
+    layer_input,
+    learner_clear_status,
+    network_error,
+    network_learn_stored,
+)

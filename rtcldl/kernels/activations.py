@@ -55,7 +55,20 @@ def tanh_(x: float) -> float:
 
 @kernel
 def activate(code: int, s: float) -> float:
-    """Return ``f(s)`` for activation ``code`` (see ``rtcldl.kernels.ACTIVATIONS``)."""
+    """Return ``f(s)`` for activation ``code``.
+
+    Parameters
+    ----------
+    code : int
+        Activation code (``rtcldl.kernels.ACTIVATIONS``: tanh 0, sigmoid_centered 1, linear 2, relu 3).
+    s : float
+        Pre-activation.
+
+    Returns
+    -------
+    float
+        ``f(s)``.
+    """
     if code == ACT_TANH:
         return tanh_(s)
     if code == ACT_SIGMOID_CENTERED:
@@ -86,7 +99,22 @@ def activate_all(code: int, s, y):
 
 @kernel
 def activate_derivative(code: int, s: float, y: float) -> float:
-    """Return ``f'(s)`` given ``s`` and ``y = f(s)`` (the cheaper of the two is used)."""
+    """Return ``f'(s)`` given ``s`` and ``y = f(s)`` (the cheaper of the two is used).
+
+    Parameters
+    ----------
+    code : int
+        Activation code.
+    s : float
+        Pre-activation.
+    y : float
+        ``f(s)``.
+
+    Returns
+    -------
+    float
+        ``f'(s)``.
+    """
     if code == ACT_TANH:
         return 1.0 - y * y
     if code == ACT_SIGMOID_CENTERED:

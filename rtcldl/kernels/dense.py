@@ -13,11 +13,28 @@ from .activations import activate_all, activate_derivative
 
 @kernel
 def dense_forward(W, b, use_bias, gain, act, x, s, y):
-    """``s = gain * (W @ x) + b``; ``y = f_act(s)``.  Writes ``s`` and ``y``.
+    """``s = gain * (W @ x) + b``; ``y = f_act(s)``.
 
     Rows go four at a time: a single dot product of a short row (the robot
     net's 11 inputs) is one chain of dependent additions, latency-bound;
     four independent chains fill the pipeline (measured ~2x on 11x11).
+
+    Parameters
+    ----------
+    W : (n, m) float64
+        Weights.
+    b : (n,) float64
+        Bias (read only if ``use_bias``).
+    use_bias : bool
+        Add ``b``.
+    gain : float
+        Input gain ``g``.
+    act : int
+        Activation code.
+    x : (m,) float64
+        Input.
+    s, y : (n,) float64
+        Written: pre-activations and activations.
     """
     n, m = W.shape
     j = 0
@@ -51,7 +68,19 @@ def dense_forward(W, b, use_bias, gain, act, x, s, y):
 
 @kernel
 def output_deltas(e, act, s, y, d):
-    """Output layer: ``d_k = e_k * f'(s_k)``; ``e`` of length 1 is broadcast."""
+    """Output layer: ``d_k = e_k * f'(s_k)``.
+
+    Parameters
+    ----------
+    e : (1,) or (n,) float64
+        Error; length 1 is broadcast to every output.
+    act : int
+        Activation code.
+    s, y : (n,) float64
+        Pre-activations and activations of the last forward pass.
+    d : (n,) float64
+        Written: the deltas.
+    """
     broadcast = e.shape[0] == 1
     for k in range(d.shape[0]):
         ek = e[0] if broadcast else e[k]
@@ -60,7 +89,21 @@ def output_deltas(e, act, s, y, d):
 
 @kernel
 def backprop_deltas(W_next, d_next, act, s, y, d):
-    """Hidden layer, back-propagation: ``d_j = f'(s_j) * sum_k W_next[k, j] d_next[k]``."""
+    """Hidden layer, back-propagation: ``d_j = f'(s_j) * sum_k W_next[k, j] d_next[k]``.
+
+    Parameters
+    ----------
+    W_next : (n_next, n) float64
+        Weights of the layer above.
+    d_next : (n_next,) float64
+        Deltas of the layer above.
+    act : int
+        Activation code of this layer.
+    s, y : (n,) float64
+        This layer's pre-activations and activations.
+    d : (n,) float64
+        Written: this layer's deltas.
+    """
     n_next, n = W_next.shape
     for j in range(n):
         d[j] = 0.0
@@ -75,7 +118,21 @@ def backprop_deltas(W_next, d_next, act, s, y, d):
 
 @kernel
 def local_deltas(W_next, e_global, act, s, y, d):
-    """Hidden layer, "local" mode: ``d_j = f'(s_j) * e_global * sum_k W_next[k, j]``."""
+    """Hidden layer, "local" mode: ``d_j = f'(s_j) * e_global * sum_k W_next[k, j]``.
+
+    Parameters
+    ----------
+    W_next : (n_next, n) float64
+        Weights of the layer above.
+    e_global : float
+        The global error (the mean of the output errors).
+    act : int
+        Activation code of this layer.
+    s, y : (n,) float64
+        This layer's pre-activations and activations.
+    d : (n,) float64
+        Written: this layer's deltas.
+    """
     n_next, n = W_next.shape
     for j in range(n):
         d[j] = 0.0
@@ -88,7 +145,19 @@ def local_deltas(W_next, e_global, act, s, y, d):
 
 @kernel
 def dense_update(W, x, d, eta):
-    """``W += eta * outer(d, x)`` in place."""
+    """``W += eta * outer(d, x)`` in place.
+
+    Parameters
+    ----------
+    W : (n, m) float64
+        Weights, updated in place.
+    x : (m,) float64
+        The layer's input of the last forward pass.
+    d : (n,) float64
+        The layer's deltas.
+    eta : float
+        Learning rate.
+    """
     n, m = W.shape
     for j in range(n):
         c = eta * d[j]
@@ -98,7 +167,17 @@ def dense_update(W, x, d, eta):
 
 @kernel
 def bias_update(b, d, eta_b):
-    """``b += eta_b * d`` in place."""
+    """``b += eta_b * d`` in place.
+
+    Parameters
+    ----------
+    b : (n,) float64
+        Bias, updated in place.
+    d : (n,) float64
+        The layer's deltas.
+    eta_b : float
+        Bias learning rate.
+    """
     for j in range(b.shape[0]):
         b[j] += eta_b * d[j]
 
@@ -110,6 +189,23 @@ def backprop_update(W, x, d_next, eta, act, s, y, d):
     ``d`` (the deltas of the layer below) is computed from ``W`` *before* its
     update, element by element, so the result equals running the two kernels
     one after the other, bit for bit.  Any array layout.
+
+    Parameters
+    ----------
+    W : (n_next, n) float64
+        Weights of the layer above, updated in place.
+    x : (n,) float64
+        That layer's input (this layer's ``y``).
+    d_next : (n_next,) float64
+        Deltas of the layer above.
+    eta : float
+        Its learning rate.
+    act : int
+        Activation code of this layer.
+    s, y : (n,) float64
+        This layer's pre-activations and activations.
+    d : (n,) float64
+        Written: this layer's deltas.
     """
     n_next, n = W.shape
     for j in range(n):
@@ -175,7 +271,27 @@ else:
 
 @kernel
 def local_update(W, x, d_next, eta, e_global, act, s, y, d):
-    """``local_deltas`` and ``dense_update`` of ``W`` in one pass over ``W``."""
+    """``local_deltas`` and ``dense_update`` of ``W`` in one pass over ``W``.
+
+    Parameters
+    ----------
+    W : (n_next, n) float64
+        Weights of the layer above, updated in place.
+    x : (n,) float64
+        That layer's input (this layer's ``y``).
+    d_next : (n_next,) float64
+        Deltas of the layer above.
+    eta : float
+        Its learning rate.
+    e_global : float
+        The global error (the mean of the output errors).
+    act : int
+        Activation code of this layer.
+    s, y : (n,) float64
+        This layer's pre-activations and activations.
+    d : (n,) float64
+        Written: this layer's deltas.
+    """
     n_next, n = W.shape
     for j in range(n):
         d[j] = 0.0

@@ -51,8 +51,14 @@ def sos_bank_step(sos, zi, x, out):
 def delay_bank_step(taps, x, out):
     """Shift a K-tap delay line per channel; ``out[c*K + k] = x_c[t - k]``.
 
-    ``taps`` is the ``(m*K,)`` line itself (the previous ``out``), so the state
-    and the output are one array; ``out`` may be the same array as ``taps``.
+    Parameters
+    ----------
+    taps : (m*K,) float64
+        The delay line itself (the previous ``out``).
+    x : (m,) float64
+        Input sample per channel.
+    out : (m*K,) float64
+        Written channel-major; may be the same array as ``taps``.
     """
     m = x.shape[0]
     nf = taps.shape[0] // m
@@ -100,8 +106,20 @@ def _bank_advance(state, layout, x):
 def bank_step(state, layout, x) -> int:
     """Filter one sample of every channel through a FilterBank's flat state.
 
-    Returns a status code; on anything but ``OK`` no state has changed.
-    The result is the bank's output view (see ``bank_output``).
+    Parameters
+    ----------
+    state : (size,) float64
+        The bank's state (``FilterBank.kernel_args[0]``).
+    layout : (7,) int64
+        The bank's layout (``FilterBank.kernel_args[1]``).
+    x : (m,) float64
+        One sample per channel.
+
+    Returns
+    -------
+    int
+        ``OK``, ``ERR_X_SHAPE`` or ``ERR_X_NONFINITE``; on anything but ``OK`` no
+        state has changed.  The result is the bank's output (``bank_output``).
     """
     st = bank_check(layout, x)
     if st != OK:
@@ -112,16 +130,43 @@ def bank_step(state, layout, x) -> int:
 
 @kernel
 def bank_output(state, layout):
-    """The bank's current output: an owned view of the ``out`` field (safe to keep)."""
+    """The bank's current output.
+
+    Parameters
+    ----------
+    state : (size,) float64
+        The bank's state (``FilterBank.kernel_args[0]``).
+    layout : (7,) int64
+        The bank's layout (``FilterBank.kernel_args[1]``).
+
+    Returns
+    -------
+    (m*K,) float64
+        An owned view of the ``out`` field (safe to keep), channel-major.
+    """
     o = layout[BANK_OFF_OUT]
     return state[o:o + layout[BANK_NCH] * layout[BANK_NF]]
 
 
 @kernel
 def bank_run(state, layout, X, Y) -> int:
-    """Run ``bank_step`` over the rows of ``X`` (T, m), writing rows of ``Y`` (T, m*K).
+    """Run ``bank_step`` over the rows of ``X``.
 
-    Returns the number of rows completed; it stops at the first bad row.
+    Parameters
+    ----------
+    state : (size,) float64
+        The bank's state (``FilterBank.kernel_args[0]``).
+    layout : (7,) int64
+        The bank's layout (``FilterBank.kernel_args[1]``).
+    X : (T, m) float64
+        One sample per channel per row.
+    Y : (T, m*K) float64
+        Written: the output of each row.
+
+    Returns
+    -------
+    int
+        Rows completed; it stops at the first bad row.
     """
     out = _bank_arrays(state, layout)[2]
     for t in range(X.shape[0]):

@@ -119,11 +119,22 @@ def network_learn_stored(state, layout) -> int:
 
 @kernel
 def network_learn(state, layout, e) -> int:
-    """One learning step from closed-loop error ``e`` against the last forward pass.
+    """One learning step from the closed-loop error ``e`` against the last forward pass.
 
-    ``e`` has length 1 (broadcast to every output) or ``n_out``.  Returns
-    ``OK``, ``ERR_E_SHAPE``, ``ERR_E_NONFINITE``, ``ERR_NO_FORWARD`` (nothing
-    written) or ``ERR_DIVERGED + l`` (deltas written, weights unchanged).
+    Parameters
+    ----------
+    state : (size,) float64
+        The network's state (``Network.kernel_args[0]``).
+    layout : (n,) int64
+        The network's layout (``Network.kernel_args[1]``).
+    e : (1,) or (n_out,) float64
+        The error; length 1 is broadcast to every output.
+
+    Returns
+    -------
+    int
+        ``OK``; ``ERR_E_SHAPE``, ``ERR_E_NONFINITE``, ``ERR_NO_FORWARD`` (nothing
+        written); or ``ERR_DIVERGED + l`` (deltas written, weights unchanged).
     """
     n_out = layout[NET_NOUT]
     if e.shape[0] != 1 and e.shape[0] != n_out:
@@ -140,8 +151,27 @@ def network_learn(state, layout, e) -> int:
 
 @kernel
 def network_run(state, layout, U, E, Y) -> int:
-    """Batch: for each row t, learn from ``E[t]`` (lag 1, skipped before the first
-    forward pass) then forward ``U[t]`` into ``Y[t]``.  Returns rows completed."""
+    """Batch loop: for each row t, learn from ``E[t]`` (lag 1, skipped before the
+    first forward pass), then forward ``U[t]`` into ``Y[t]``.
+
+    Parameters
+    ----------
+    state : (size,) float64
+        The network's state (``Network.kernel_args[0]``).
+    layout : (n,) int64
+        The network's layout (``Network.kernel_args[1]``).
+    U : (T, n_inputs) float64
+        Inputs.
+    E : (T, 1) or (T, n_out) float64
+        Errors.
+    Y : (T, n_out) float64
+        Written: the outputs.
+
+    Returns
+    -------
+    int
+        Rows completed; it stops at the first refused or diverging row.
+    """
     for t in range(U.shape[0]):
         if _net_arrays(state, layout)[0][NS_HAS_FORWARD] != 0.0:
             if network_learn(state, layout, E[t]) != OK:

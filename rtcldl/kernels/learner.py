@@ -1,4 +1,4 @@
-"""The fused closed-loop learner tick and its batch loop.
+"""The fused closed-loop learner tick and its batch loop -- and the map of the kernels.
 
 One tick does, on the learner's combined ``(state, layout)`` arrays::
 
@@ -10,6 +10,45 @@ with ``A_P = c . y`` and, if an error filter is configured, ``e = (T_R * E)``
 instead of ``e = E``.  The kernels return ``A_P`` and leave a status code in
 the state (``learner_status``); a non-finite return value means "look at the
 status".  Nothing is allocated per tick.
+
+Reading path of one tick (``lag=1``, scalar error)
+--------------------------------------------------
+::
+
+    ClosedLoopLearner.step                  rtcldl/learner.py      (dtype fast path, then:)
+    learner_tick(state, layout, x, E)       this file              (refuses non-finite E / bad x)
+      _tick
+        _learn                              this file              (error filter peek, learn, commit)
+          network_learn_stored              kernels/learn.py       (fused back-propagation + update)
+            _output_deltas                  kernels/network.py  -> output_deltas        kernels/dense.py
+            _fused_bounds_ok                kernels/learn.py       (can any layer overflow?  no: fused)
+            _fused_step, per layer, top down                    -> backprop_update_c    kernels/dense.py
+                                                                   (local_update, dense_update)
+            [else] _hidden_deltas + network_apply (plain order, exact divergence check)
+        _bank_advance                       kernels/filterbank.py  -> sos_bank_step     (same file)
+        _forward                            kernels/network.py     -> dense_forward     kernels/dense.py
+                                                                      -> activate_all  kernels/activations.py
+        A_P = c . y                         this file
+
+The arithmetic is in ``kernels/dense.py`` (one dense layer) and
+``kernels/activations.py``; ``kernels/network.py`` and ``kernels/learn.py``
+walk the layers; this file sequences a tick.  Beneath them lies the fenced
+layer, which a reader can take on its contract:
+
+* ``layout.py`` -- the layout specification; each record kind has one kernel
+  accessor (``_bank_arrays``; ``_layer_record``/``_layer_arrays``,
+  ``_net_arrays``; ``_learner_parts``/``_learner_arrays``) returning views;
+* ``_views.py`` (``view1d``/``view2d``: views without reference counting),
+  ``_simd.py`` (eight-lane masked loads/stores and fma), ``_bits.py``
+  (``pow2`` for the libm-free ``tanh_``): LLVM intrinsics, each with a scalar
+  twin (``RTCLDL_SIMD=0``, see ``_jit``) and tested directly
+  (``tests/test_intrinsics.py``);
+* ``_finite.py`` -- finiteness tests that survive the fastmath flags;
+* ``_jit.py`` -- the one decorator (``kernel``) and fastmath set.
+
+A new kernel goes beside its peers: per-layer arithmetic in ``dense.py``, a
+walk over the layers in ``network.py``/``learn.py``, a step of the tick here;
+it reads the state only through the accessors and is decorated with ``kernel``.
 """
 from __future__ import annotations
 
@@ -54,8 +93,21 @@ from .network import _forward, _net_arrays, _output
 def sos_filter_step(sos, z, x: float, commit: bool) -> float:
     """One sample through a cascade of biquads (scipy's ``sosfilt`` recursion).
 
-    ``z`` is the ``(n_sections, 2)`` state; it is only written if ``commit``,
-    so a caller can look at the output before deciding to keep the step.
+    Parameters
+    ----------
+    sos : (n_sections, 6) float64
+        Sections ``[b0, b1, b2, 1, a1, a2]``.
+    z : (n_sections, 2) float64
+        Transposed direct-form II state; written only if ``commit``.
+    x : float
+        Input sample.
+    commit : bool
+        Keep the step (False lets a caller look at the output first).
+
+    Returns
+    -------
+    float
+        The output sample.
     """
     for k in range(sos.shape[0]):
         y = sos[k, 0] * x + z[k, 0]
@@ -189,7 +241,25 @@ def _learn(state, layout, net_state, net_layout, e) -> int:
 
 @kernel
 def learner_check(state, layout, x, e) -> int:
-    """Status of a tick's inputs without running it: ``OK`` or the first problem."""
+    """Status of a tick's inputs without running it.
+
+    Parameters
+    ----------
+    state : (size,) float64
+        The learner's state (``ClosedLoopLearner.kernel_args[0]``).
+    layout : (n,) int64
+        The learner's layout (``ClosedLoopLearner.kernel_args[1]``).
+    x : (m,) float64
+        Predictors.
+    e : (1,) or (n_out,) float64
+        Closed-loop error.
+
+    Returns
+    -------
+    int
+        ``OK`` or the first problem (``ERR_X_SHAPE``, ``ERR_X_NONFINITE``,
+        ``ERR_E_SHAPE``, ``ERR_E_NONFINITE``).
+    """
     bank_state, bank_layout, net_state, net_layout = _learner_parts(state, layout)
     st = bank_check(bank_layout, x)
     if st != OK:
@@ -233,15 +303,21 @@ def learner_tick(state, layout, x, error: float) -> float:
 
     Parameters
     ----------
-    state, layout : the learner's arrays (``ClosedLoopLearner.kernel_args``).
-    x : (m,) float64 predictors ``p_t``.
-    error : closed-loop error ``E_t``.
+    state : (size,) float64
+        The learner's state (``ClosedLoopLearner.kernel_args[0]``).
+    layout : (n,) int64
+        The learner's layout (``ClosedLoopLearner.kernel_args[1]``).
+    x : (m,) float64
+        Predictors ``p_t``.
+    error : float
+        Closed-loop error ``E_t``.
 
     Returns
     -------
-    A_P(t) as a float.  NaN means the tick did not complete: either its input
-    was refused (nothing was written; ``learner_check`` says why) or the
-    update diverged (``learner_status`` holds ``ERR_DIVERGED + layer``).
+    float
+        ``A_P(t)``.  NaN means the tick did not complete: either its input was
+        refused (nothing was written; ``learner_check`` says why) or the update
+        diverged (``learner_status`` holds ``ERR_DIVERGED + layer``).
     """
     # Validate before the scratch slot is written: a refused call writes nothing.
     if not isfinite(error):
@@ -264,7 +340,24 @@ def _checked_tick(state, layout, x, e) -> float:
 
 @kernel
 def learner_tick_vec(state, layout, x, e) -> float:
-    """As ``learner_tick`` with one error per output (``e`` of length ``n_out``)."""
+    """As ``learner_tick`` with one error per output.
+
+    Parameters
+    ----------
+    state : (size,) float64
+        The learner's state (``ClosedLoopLearner.kernel_args[0]``).
+    layout : (n,) int64
+        The learner's layout (``ClosedLoopLearner.kernel_args[1]``).
+    x : (m,) float64
+        Predictors ``p_t``.
+    e : (1,) or (n_out,) float64
+        Closed-loop error ``E_t``, one per output (length 1: broadcast).
+
+    Returns
+    -------
+    float
+        ``A_P(t)``, or NaN as for ``learner_tick``.
+    """
     return _checked_tick(state, layout, x, e)
 
 
@@ -272,9 +365,24 @@ def learner_tick_vec(state, layout, x, e) -> float:
 def learner_run(state, layout, P, E, out) -> int:
     """Batch loop: ``out[t] = tick(P[t], E[t])`` for every row, inside njit.
 
-    ``P`` is (T, m); ``E`` is (T, 1) for a scalar error per tick or (T, n_out).
-    Returns the number of ticks completed; it stops at the first refused tick
-    and leaves its status in the state.
+    Parameters
+    ----------
+    state : (size,) float64
+        The learner's state (``ClosedLoopLearner.kernel_args[0]``).
+    layout : (n,) int64
+        The learner's layout (``ClosedLoopLearner.kernel_args[1]``).
+    P : (T, m) float64
+        Predictors per tick.
+    E : (T, 1) or (T, n_out) float64
+        Closed-loop error per tick.
+    out : (T,) float64
+        Written: ``A_P`` per completed tick.
+
+    Returns
+    -------
+    int
+        Ticks completed; it stops at the first refused or diverging tick and
+        leaves its status in the state.
     """
     for t in range(P.shape[0]):
         a = _checked_tick(state, layout, P[t], E[t])

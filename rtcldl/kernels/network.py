@@ -221,10 +221,22 @@ def _forward(state, layout, u) -> int:
 
 @kernel
 def network_forward(state, layout, u) -> int:
-    """Forward pass: copy ``u`` into the network's input slot and compute every layer.
+    """Forward pass: copy ``u`` into the network's input field and compute every layer.
 
-    Returns ``OK``, ``ERR_X_SHAPE``/``ERR_X_NONFINITE`` (nothing written), or
-    ``ERR_OUTPUT_NONFINITE`` (the pass ran but its output is not finite).
+    Parameters
+    ----------
+    state : (size,) float64
+        The network's state (``Network.kernel_args[0]``).
+    layout : (n,) int64
+        The network's layout (``Network.kernel_args[1]``).
+    u : (n_inputs,) float64
+        Input.
+
+    Returns
+    -------
+    int
+        ``OK``; ``ERR_X_SHAPE``/``ERR_X_NONFINITE`` (nothing written); or
+        ``ERR_OUTPUT_NONFINITE`` (the pass ran but its output is not finite).
     """
     if u.shape[0] != layout[NET_NIN]:
         return ERR_X_SHAPE
@@ -273,10 +285,19 @@ def _hidden_deltas(state, layout, e_global):
 
 @kernel
 def network_propagate(state, layout) -> int:
-    """Compute every layer's delta from the error slot and the last forward pass.
+    """Compute every layer's delta from the error field and the last forward pass.
 
-    Writes only the deltas.  Returns ``OK``, ``ERR_NO_FORWARD`` or
-    ``ERR_E_NONFINITE``.
+    Parameters
+    ----------
+    state : (size,) float64
+        The network's state (``Network.kernel_args[0]``).
+    layout : (n,) int64
+        The network's layout (``Network.kernel_args[1]``).
+
+    Returns
+    -------
+    int
+        ``OK``, ``ERR_NO_FORWARD`` or ``ERR_E_NONFINITE``.  Writes only the deltas.
     """
     st, e_global = _output_deltas(state, layout)
     if st == OK:
@@ -337,10 +358,21 @@ def _layer_update_safe(W, b, x, d, par) -> bool:
 
 @kernel
 def network_apply(state, layout) -> int:
-    """Apply ``W^l += eta_l d^l (x) Lambda^{l-1}`` (and the bias update) to every layer.
+    """Apply ``W^l += eta_l d^l (x) Lambda^(l-1)`` (and the bias update) to every layer.
 
-    Checks all layers first; returns ``ERR_DIVERGED + l`` for the first layer
-    whose update would make a weight non-finite, and then changes no weight.
+    Parameters
+    ----------
+    state : (size,) float64
+        The network's state (``Network.kernel_args[0]``).
+    layout : (n,) int64
+        The network's layout (``Network.kernel_args[1]``).
+
+    Returns
+    -------
+    int
+        ``OK``, or ``ERR_DIVERGED + l`` for the first layer whose update would
+        make a weight non-finite; then no weight has changed (all layers are
+        checked first).
     """
     n_layers = layout[NET_NLAYERS]
     for l in range(n_layers):

@@ -1,0 +1,15 @@
+"""The internal tier of ``rtcldl.kernels``: helpers the library's own objects use.
+
+They are kernels like the public ones, but their names and signatures may
+change between releases; user code should use the public tier
+(``rtcldl.kernels.__all__``).  They stay importable from ``rtcldl.kernels``.
+"""
+from ._jit import INTRINSICS
+from .dense import backprop_update_c
+from .filterbank import bank_check
+from .learn import network_learn_stored
+from .learner import learner_clear_status
+from .network import layer_input, network_error
+
+__all__ = ["INTRINSICS", "backprop_update_c", "bank_check", "network_learn_stored",
+           "learner_clear_status", "layer_input", "network_error"]
