@@ -1,0 +1,129 @@
+"""A/B of one control tick in one process: each intrinsic switched off, and an older checkout.
+
+Usage::
+
+    python bench/ab_tick.py [--repeats 21] [--old PATH/TO/rtcldl] [--json FILE]
+
+The package is copied to a temporary directory once per variant, under another
+name (``rtcldl_ab_<variant>``), and imported with ``RTCLDL_SIMD`` set for that
+variant, so all variants run side by side in this interpreter and take turns
+within each repeat (a slow spell of this shared machine hits them alike).
+Variants: ``all`` (the default build), ``none`` (``RTCLDL_SIMD=0``) and one
+per intrinsic left out (``-vector``, ``-pow2``, ``-views``); ``--old`` adds a
+copy of another checkout's package.  Reported: the median per-tick time of
+``ClosedLoopLearner.step`` and of the batch kernel, for both paper nets, and
+each variant's ratio to ``all`` (> 1: slower without it, i.e. the intrinsic pays).
+The first run compiles every copy (a few minutes; the copies and their caches stay in
+``$TMPDIR/rtcldl-ab``); nothing is asserted.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+NETS = {
+    "simulation": (8, 5, 3, 10, [12, 6, 1], [1.0]),
+    "robot": (48, 5, 5, 10, [11] * 11 + [3], [1.0, 3.0, 5.0]),
+}
+VARIANTS = {"all": "1", "none": "0", "-vector": "pow2,views", "-pow2": "vector,views",
+            "-views": "vector,pow2"}
+
+
+def load(name: str, src: Path, simd: str | None, tmp: Path):
+    """Import a copy of the package at ``src`` as ``name`` with ``RTCLDL_SIMD=simd``."""
+    # copy2 keeps the mtimes, so the kernel cache stamp (and the compiled code) survives reruns
+    shutil.copytree(src, tmp / name, ignore=shutil.ignore_patterns("__pycache__"), dirs_exist_ok=True)
+    old = os.environ.get("RTCLDL_SIMD")
+    if simd is None:
+        os.environ.pop("RTCLDL_SIMD", None)
+    else:
+        os.environ["RTCLDL_SIMD"] = simd
+    try:
+        return importlib.import_module(name)
+    finally:
+        if old is None:
+            os.environ.pop("RTCLDL_SIMD", None)
+        else:
+            os.environ["RTCLDL_SIMD"] = old
+
+
+def make(pkg, net: str):
+    m, k, tmin, tmax, layers, c = NETS[net]
+    bank = pkg.FilterBank(m, k, tmin, tmax, q=0.51)
+    nw = pkg.Network(bank.n_outputs, layers, activation="tanh", learning_rate=1e-3, seed=0,
+                     init="uniform_symmetric")
+    return pkg.ClosedLoopLearner(bank, nw, output_weights=c)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=21)
+    ap.add_argument("--ticks", type=int, default=20000)
+    ap.add_argument("--old", type=Path, help="an older checkout's rtcldl/ directory")
+    ap.add_argument("--json", metavar="FILE")
+    args = ap.parse_args(argv)
+
+    tmp = Path(tempfile.gettempdir()) / "rtcldl-ab"   # kept: the copies' numba caches live there
+    tmp.mkdir(exist_ok=True)
+    sys.path.insert(0, str(tmp))
+    pkgs = {v: load(f"rtcldl_ab_{v.strip('-').replace('-', '_')}" + ("_off" if v[0] == "-" else ""),
+                    ROOT / "rtcldl", simd, tmp) for v, simd in VARIANTS.items()}
+    if args.old:
+        pkgs["old"] = load("rtcldl_ab_old", args.old, None, tmp)
+
+    T = args.ticks
+    results = {}
+    for net in NETS:
+        rng = np.random.default_rng(1)
+        P = 0.1 * rng.normal(size=(T, NETS[net][0]))
+        E = 0.01 * rng.normal(size=T)
+        rows, errs = list(P), [float(e) for e in E]
+        fns = {}
+        for v, pkg in pkgs.items():
+            step = make(pkg, net).step
+            batch = make(pkg, net)
+
+            def run_step(n, step=step):
+                for t in range(n):
+                    step(rows[t], errs[t])
+
+            def run_batch(n, batch=batch):
+                batch.run(P[:n], E[:n])
+
+            fns[(v, "step")] = run_step
+            fns[(v, "batch")] = run_batch
+        for fn in fns.values():
+            fn(100)  # compile / warm
+        times = {key: [] for key in fns}
+        for _ in range(args.repeats):
+            for key, fn in fns.items():
+                t0 = time.perf_counter_ns()
+                fn(T)
+                times[key].append((time.perf_counter_ns() - t0) / T / 1e3)
+        results[net] = {f"{v}/{what}": statistics.median(ts) for (v, what), ts in times.items()}
+
+    print(f"median us per tick over {args.repeats} repeats of {T} ticks; ratio = variant / all")
+    print(f"{'net':11s} {'variant':9s} {'step':>8s} {'ratio':>6s} {'batch':>8s} {'ratio':>6s}")
+    for net, r in results.items():
+        for v in pkgs:
+            s, b = r[f"{v}/step"], r[f"{v}/batch"]
+            print(f"{net:11s} {v:9s} {s:8.3f} {s / r['all/step']:6.3f} {b:8.3f} "
+                  f"{b / r['all/batch']:6.3f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"per_tick_us": results, "repeats": args.repeats}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
