@@ -33,8 +33,7 @@ def test_fused_step_equals_propagate_then_apply(prop, vector):
     s_f, s_p = fused.kernel_args[0].copy(), plain.kernel_args[0].copy()
     bounds = []
     for l in range(3):
-        r = L.NET_HDR + l * L.LAYER_REC
-        off = int(lay[r + L.LAY_OFF_PAR])
+        off = int(L.layer_record(lay, l)[L.LAY_OFF_PAR])
         bounds.append((s_f[off + L.PAR_WBOUND], s_p[off + L.PAR_WBOUND]))
         s_f[off + L.PAR_WBOUND:off + L.PAR_LEN] = 0.0
         s_p[off + L.PAR_WBOUND:off + L.PAR_LEN] = 0.0
@@ -58,7 +57,7 @@ def test_running_weight_bound_does_not_compound_through_a_deep_net():
     learner.run(0.1 * rng.normal(size=(3000, 8)), 0.01 * rng.normal(size=3000))
     s, lay = net.kernel_args
     for l, (W, b) in enumerate(zip(net.weights, net.biases)):
-        off = int(lay[L.NET_HDR + l * L.LAYER_REC + L.LAY_OFF_PAR])
+        off = int(L.layer_record(lay, l)[L.LAY_OFF_PAR])
         wmax = max(np.max(np.abs(W)), np.max(np.abs(b), initial=0.0))
         assert wmax <= s[off + L.PAR_WBOUND] <= 2.0 * wmax, l
 

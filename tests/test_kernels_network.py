@@ -127,8 +127,8 @@ def test_network_propagate_writes_only_deltas_and_apply_uses_them():
     assert K.network_propagate(state, layout) == L.OK
     d_offsets = np.zeros(state.size, bool)
     for l in range(net.n_layers):
-        r = L.NET_HDR + l * L.LAYER_REC
-        o, n = layout[r + L.LAY_OFF_D], layout[r + L.LAY_N]
+        rec = L.layer_record(layout, l)
+        o, n = rec[L.LAY_OFF_D], rec[L.LAY_N]
         d_offsets[o:o + n] = True
     np.testing.assert_array_equal(state[~d_offsets], before[~d_offsets])
     want = naive_network_propagate(nv, e)
