@@ -115,9 +115,9 @@ class Network:
         self._bind(np.zeros(int(self._layout[L.NET_SIZE])))
         shapes = [(n, m) for n, m in zip(sizes, [n_inputs] + sizes[:-1])]
         W0 = initial_weights(self._rng, init, scales, shapes)
-        for l, lay in enumerate(self._layers):
-            lay["W"][:] = W0[l]
-            lay["par"][[L.PAR_ETA, L.PAR_ETA_B, L.PAR_GAIN]] = [etas[l], eta_b if bias else 0.0,
+        for l, layer in enumerate(self._layers):
+            layer["W"][:] = W0[l]
+            layer["par"][[L.PAR_ETA, L.PAR_ETA_B, L.PAR_GAIN]] = [etas[l], eta_b if bias else 0.0,
                                                                  gains[l]]
         self._refresh_bounds()
         self._W_init = [w.copy() for w in W0]
@@ -133,8 +133,8 @@ class Network:
         self._scalars, self._input, self._err = head["scalars"], head["input"], head["error"]
 
     def _refresh_bounds(self) -> None:
-        for lay in self._layers:
-            lay["par"][L.PAR_WBOUND] = max(np.max(np.abs(lay["W"])), np.max(np.abs(lay["b"])))
+        for layer in self._layers:
+            layer["par"][L.PAR_WBOUND] = max(np.max(np.abs(layer["W"])), np.max(np.abs(layer["b"])))
 
     # -- shape ------------------------------------------------------------------
     @property
@@ -176,13 +176,13 @@ class Network:
     @property
     def learning_rate(self) -> list[float]:
         """``eta_l`` of each layer; assign one value or one per layer."""
-        return [float(lay["par"][L.PAR_ETA]) for lay in self._layers]
+        return [float(layer["par"][L.PAR_ETA]) for layer in self._layers]
 
     @learning_rate.setter
     def learning_rate(self, value: Any) -> None:
         etas = per_layer(value, self.n_layers, "learning_rate", as_float)
-        for lay, eta in zip(self._layers, etas):
-            lay["par"][L.PAR_ETA] = eta
+        for layer, eta in zip(self._layers, etas):
+            layer["par"][L.PAR_ETA] = eta
         self._config["learning_rate"] = etas
 
     # -- computation -----------------------------------------------------------
@@ -218,20 +218,20 @@ class Network:
         self._scalars[L.NS_HAS_FORWARD] = 0.0
         self._input[:] = 0.0
         self._err[:] = 0.0
-        for lay in self._layers:
+        for layer in self._layers:
             for key in ("s", "y", "d"):
-                lay[key][:] = 0.0
+                layer[key][:] = 0.0
 
     # -- inspection and state ---------------------------------------------------
     @property
     def weights(self) -> list[np.ndarray]:
         """Copies of ``W^l``, shape ``(n_l, n_{l-1})``."""
-        return [lay["W"].copy() for lay in self._layers]
+        return [layer["W"].copy() for layer in self._layers]
 
     @property
     def biases(self) -> list[np.ndarray]:
         """Copies of ``b^l``."""
-        return [lay["b"].copy() for lay in self._layers]
+        return [layer["b"].copy() for layer in self._layers]
 
     @property
     def initial_weights(self) -> list[np.ndarray]:
@@ -241,29 +241,29 @@ class Network:
     @property
     def internal_errors(self) -> list[np.ndarray]:
         """Copies of each layer's ``delta`` from the last learn."""
-        return [lay["d"].copy() for lay in self._layers]
+        return [layer["d"].copy() for layer in self._layers]
 
     @property
     def layer_outputs(self) -> list[np.ndarray]:
         """Copies of each layer's ``Lambda^l`` from the last forward pass."""
-        return [lay["y"].copy() for lay in self._layers]
+        return [layer["y"].copy() for layer in self._layers]
 
     @property
     def pre_activations(self) -> list[np.ndarray]:
         """Copies of each layer's ``s^l`` from the last forward pass."""
-        return [lay["s"].copy() for lay in self._layers]
+        return [layer["s"].copy() for layer in self._layers]
 
     def _check_list(self, values: Any, name: str, key: str) -> list[np.ndarray]:
         if not isinstance(values, (list, tuple)) or len(values) != self.n_layers:
             raise ValueError(f"{name} must be a list of {self.n_layers} arrays (one per layer)")
-        return [as_float_array(v, f"{name}[{l}]", shape=lay[key].shape)
-                for l, (v, lay) in enumerate(zip(values, self._layers))]
+        return [as_float_array(v, f"{name}[{l}]", shape=layer[key].shape)
+                for l, (v, layer) in enumerate(zip(values, self._layers))]
 
     def set_weights(self, weights: Sequence[Any], as_initial: bool = False) -> None:
         """Replace every ``W^l``; all are checked before any is written."""
         checked = self._check_list(weights, "weights", "W")
-        for lay, w in zip(self._layers, checked):
-            lay["W"][:] = w
+        for layer, w in zip(self._layers, checked):
+            layer["W"][:] = w
         self._refresh_bounds()
         if as_initial:
             self._W_init = [w.copy() for w in checked]
@@ -273,8 +273,8 @@ class Network:
         if not self._config["bias"]:
             raise ValueError("biases: this network was built with bias=False")
         checked = self._check_list(biases, "biases", "b")
-        for lay, b in zip(self._layers, checked):
-            lay["b"][:] = b
+        for layer, b in zip(self._layers, checked):
+            layer["b"][:] = b
         self._refresh_bounds()
 
     def weight_distance(self) -> np.ndarray:
@@ -284,8 +284,8 @@ class Network:
         distance ``||W - W_init||`` instead.
         """
         out = np.empty(self.n_layers)
-        for l, (lay, w0) in enumerate(zip(self._layers, self._W_init)):
-            dist = np.linalg.norm(lay["W"] - w0)
+        for l, (layer, w0) in enumerate(zip(self._layers, self._W_init)):
+            dist = np.linalg.norm(layer["W"] - w0)
             n0 = np.linalg.norm(w0)
             out[l] = dist / n0 if n0 > 0 else dist
         return out
@@ -299,8 +299,8 @@ class Network:
 
     def _load_arrays(self, arrays: dict, prefix: str, path: Any) -> None:
         state = require(arrays, f"{prefix}state", self._state.shape, path)
-        w_init = [require(arrays, f"{prefix}W_init_{l}", lay["W"].shape, path)
-                  for l, lay in enumerate(self._layers)]
+        w_init = [require(arrays, f"{prefix}W_init_{l}", layer["W"].shape, path)
+                  for l, layer in enumerate(self._layers)]
         self._state[:] = state
         self._W_init = [w.astype(np.float64) for w in w_init]
 
