@@ -71,6 +71,11 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=21)
     ap.add_argument("--ticks", type=int, default=20000)
     ap.add_argument("--old", type=Path, help="an older checkout's rtcldl/ directory")
+    ap.add_argument("--variants", default=",".join(VARIANTS),
+                    help="comma-separated subset of " + ", ".join(VARIANTS))
+    ap.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
+                    help="cpu: this thread's CPU time (robust to other processes on a shared "
+                         "machine); wall: perf_counter")
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args(argv)
 
@@ -78,7 +83,8 @@ def main(argv=None) -> int:
     tmp.mkdir(exist_ok=True)
     sys.path.insert(0, str(tmp))
     pkgs = {v: load(f"rtcldl_ab_{v.strip('-').replace('-', '_')}" + ("_off" if v[0] == "-" else ""),
-                    ROOT / "rtcldl", simd, tmp) for v, simd in VARIANTS.items()}
+                    ROOT / "rtcldl", simd, tmp)
+            for v, simd in VARIANTS.items() if v in args.variants.split(",") or v == "all"}
     if args.old:
         pkgs["old"] = load("rtcldl_ab_old", args.old, None, tmp)
 
@@ -105,15 +111,17 @@ def main(argv=None) -> int:
             fns[(v, "batch")] = run_batch
         for fn in fns.values():
             fn(100)  # compile / warm
+        clock = time.thread_time_ns if args.clock == "cpu" else time.perf_counter_ns
         times = {key: [] for key in fns}
         for _ in range(args.repeats):
             for key, fn in fns.items():
-                t0 = time.perf_counter_ns()
+                t0 = clock()
                 fn(T)
-                times[key].append((time.perf_counter_ns() - t0) / T / 1e3)
+                times[key].append((clock() - t0) / T / 1e3)
         results[net] = {f"{v}/{what}": statistics.median(ts) for (v, what), ts in times.items()}
 
-    print(f"median us per tick over {args.repeats} repeats of {T} ticks; ratio = variant / all")
+    print(f"median us per tick ({args.clock} clock) over {args.repeats} repeats of {T} ticks; "
+          "ratio = variant / all")
     print(f"{'net':11s} {'variant':9s} {'step':>8s} {'ratio':>6s} {'batch':>8s} {'ratio':>6s}")
     for net, r in results.items():
         for v in pkgs:
@@ -121,7 +129,8 @@ def main(argv=None) -> int:
             print(f"{net:11s} {v:9s} {s:8.3f} {s / r['all/step']:6.3f} {b:8.3f} "
                   f"{b / r['all/batch']:6.3f}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"per_tick_us": results, "repeats": args.repeats}, indent=2))
+        Path(args.json).write_text(json.dumps(
+            {"per_tick_us": results, "repeats": args.repeats, "clock": args.clock}, indent=2))
     return 0
 
 

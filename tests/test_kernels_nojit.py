@@ -41,7 +41,7 @@ def test_kernel_tests_pass_with_jit_disabled():
     cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:warnings",
            *[str(HERE / t) for t in SUBSET]]
     proc = subprocess.run(cmd, cwd=HERE.parent, env=env, capture_output=True, text=True,
-                          timeout=120)
+                          timeout=600)  # CPU ~20 s; wall time on a loaded 2-core machine is far more
     tail = proc.stdout[-3000:] + proc.stderr[-2000:]
     assert proc.returncode == 0, tail
     assert re.search(r"\b\d+ passed", proc.stdout), tail
