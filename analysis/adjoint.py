@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 import rtcldl
+
 from .checks import SEEDS, CheckResult
 from .gradient import GRAD_LOOPS, NETS, _cos, _flat, adjoint_response, fd_gradient, flush_learner
 from .linear_loop import disturbance, make_bank, run_loop

@@ -193,7 +193,8 @@ def check_eq10(loops=LOOPS, n: int = N_TICKS, seed: int = 0):
                   f"{pn_best[0].label}) to {pn_worst[1]:.3g} (worst, {pn_worst[0].label}) over "
                   f"{len(hn)} loops; measured = best case")), "E = -T_R E_o = Q_R E_o / (1 + H_R Q_R)"),
         CheckResult(
-            name="3 eq. 9 with the feedback term kept (rtcldl.zspace)", equation="E = -T_R E_o = Q_R E_o / (1 + H_R Q_R)",
+            name="3 eq. 9 with the feedback term kept (rtcldl.zspace)",
+            equation="E = -T_R E_o = Q_R E_o / (1 + H_R Q_R)",
             measured=c_worst[2], tolerance=tol, passed=_within(c_worst[2], tol), key="3-corrected",
             note=f"max relative deviation over all {len(rows)} loops; worst: {c_worst[0].label}"),
     ]

@@ -19,6 +19,7 @@ import functools
 import numpy as np
 
 import rtcldl
+
 from .checks import CheckResult, _within, claim
 from .linear_loop import LoopSpec, disturbance, fixed_action_error, forced, make_bank, make_learner, run_loop
 
@@ -224,7 +225,8 @@ def fd_linear(spec: LoopSpec, d: np.ndarray, u: np.ndarray, step: float = 1.0) -
     """dJ/dw at w = 0 of the linear net ``A_P = w.u(t)`` by finite differences of the simulated loop.
 
     The loop is simulated in the time domain (:func:`fixed_action_error`, the
-    hand-written difference equation, not python-control). It is linear, so E is affine in ``w``: ``E(step e_i) - E(0) = step G_i``
+    hand-written difference equation, not python-control). It is linear, so E is affine in ``w``:
+    ``E(step e_i) - E(0) = step G_i``
     exactly (up to rounding), and ``dJ/dw_i = 2 sum_t E_t G_i(t)`` with
     ``J = sum E^2``: one extra run per weight.
     """
@@ -369,7 +371,8 @@ def check_eq14(n: int = 800, seed: int = 0, spec: LoopSpec = LoopSpec("integrato
                 worst = max(worst, rel)
                 # The literal reading Lambda(-z) = sum u[t] (-z)^-t gives, at z^0, only phi[0] u[0].
                 lit = eta * phi[0] * u[0]
-                notes.append(f"{label}: {rel:.2g} (literal Lambda(-z): {np.linalg.norm(dw - lit) / np.linalg.norm(dw):.2g})")
+                lit_rel = np.linalg.norm(dw - lit) / np.linalg.norm(dw)
+                notes.append(f"{label}: {rel:.2g} (literal Lambda(-z): {lit_rel:.2g})")
             else:
                 notes.append(f"lag=1 {label} vs z^-1 coefficient: {rel:.2g}")
     return [claim(CheckResult(

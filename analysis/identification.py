@@ -17,9 +17,9 @@ import tempfile
 
 import numpy as np
 
+from . import linefollower as _lf
 from .checks import SEEDS, CheckResult, _within, claim
 from .linear_loop import forced
-from . import linefollower as _lf
 from .linefollower import _not_run, _world
 
 EPS = 0.005

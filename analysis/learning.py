@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 import rtcldl
+
 from .checks import CheckResult, _within, claim
 from .linear_loop import LoopSpec, desired_action, disturbance, make_learner, run_loop
 

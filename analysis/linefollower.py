@@ -231,6 +231,7 @@ def check_linefollower_learning(tracks=("wavy", "oval", "twisty"), seeds=(0, 1, 
                           measured=summary["T_R filter"]["rms"], tolerance=ref_rms, passed=learns("T_R filter"),
                           key="7-filter", note=note("T_R filter")), "ClosedLoopLearner(loop_response=h)"),
     ]
+    exact_scale = abs(float(np.sum(kw["gradient (unnormalised)"]["loop_response"])))
     for key, name, eq, _ in specs[2:]:
         rule = "gradient" if key == "7-gradient" else "gradient (identified)"
         sm = summary[rule]
@@ -241,7 +242,7 @@ def check_linefollower_learning(tracks=("wavy", "oval", "twisty"), seeds=(0, 1, 
                                                      else " (derived model)") + ", normalised to unit DC gain"
                                                   + ("" if "identified" in rule else
                                                      "; with the exact scale of the gradient (|beta T_R(1)| = "
-                                                     f"{abs(float(np.sum(kw['gradient (unnormalised)']['loop_response']))):.3g}"
+                                                     f"{exact_scale:.3g}"
                                                      f", i.e. a smaller step): mean RMS "
                                                      f"{summary['gradient (unnormalised)']['rms']:.4g}"))))
     return out, {"trials": res}

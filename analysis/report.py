@@ -261,7 +261,8 @@ def write_report(results: list[CheckResult], figs: dict[str, Any], out_dir: str 
     lines += ["", "## Details", ""]
     for r in results:
         lines += [f"### {r.name}", "", f"`{r.equation}`", "",
-                  f"{r.kind}: measured {_num(r.measured)}, tolerance {_num(r.tolerance)}: **{status(r)}**", "", r.note, ""]
+                  f"{r.kind}: measured {_num(r.measured)}, tolerance {_num(r.tolerance)}: **{status(r)}**", "",
+                  r.note, ""]
         if r.corrected:
             lines[-1:-1] = [f"Corrected form: {r.corrected}", ""]
     lines += ["## Figures", ""]

@@ -19,6 +19,7 @@ import warnings
 import numpy as np
 
 import rtcldl
+
 from .checks import SEEDS, CheckResult
 from .gradient import BANKS, stability_limit
 from .linear_loop import LoopSpec, disturbance, make_bank, make_learner, run_loop
@@ -136,7 +137,8 @@ def check_stability(quick: bool = False, seeds=SEEDS):
                   f"others are too slow to judge), {len(grow)} of them predicted to grow (T_R = 1 diverges at any "
                   f"eta) and the rest to decay; eta = {ETA:g}, D smoothed by a double pole at {POLE:g} (check 5's); "
                   f"the rate of |l^T (w - w*)| along M's most unstable left eigenvector, fitted on the last 2/3 of "
-                  f"the run: agree = same sign; measured / predicted rate in {min(ratios) if ratios else float('nan'):.3g}"
+                  f"the run: agree = same sign; measured / predicted rate in "
+                  f"{min(ratios) if ratios else float('nan'):.3g}"
                   f"..{max(ratios) if ratios else float('nan'):.3g} (decay: within {_spread(judged, False)}; growth: "
                   f"{_spread(judged, True)}, faster than the first-order-in-eta prediction where the loop delay is "
                   f"long); measured = fraction that agrees" + (f"; disagree: {where}" if not b_ok else ""))),

@@ -30,8 +30,7 @@ import numpy as np
 from . import kernels as _k
 from ._checks import F64, as_float, as_float_array
 from .errors import DivergenceError
-from .kernels import adjoint as A
-from .kernels import layout as L
+from .kernels import adjoint as A, layout as L
 
 _ndarray = np.ndarray
 

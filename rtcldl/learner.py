@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from . import kernels as _k
-from ._checks import F64, as_float, as_float_array, as_int, as_sos, pole_magnitudes
+from ._checks import F64, as_error, as_float_array, as_int, as_sos, isfinite, pole_magnitudes
 from ._io import load_npz, require, save_npz
 from .errors import DivergenceError
 from .filterbank import FilterBank
@@ -147,50 +147,38 @@ class ClosedLoopLearner:
         _owned(filterbank, "filterbank")
         _owned(network, "network")
 
-        nsec = 0 if sos is None else sos.shape[0]
-        bs, bl = filterbank.kernel_args
-        ns, nl = network.kernel_args
-        off_bank, off_net = 0, bs.size
-        off_c = off_net + ns.size
-        off_ef = off_c + n_out
-        off_efs = off_ef + 6 * nsec
-        off_flags = off_efs + 2 * nsec * n_out
-        size = off_flags + L.FLAG_LEN
-        lay = np.zeros(L.LRN_HDR + bl.size + nl.size, dtype=np.int64)
-        hdr = {L.LRN_OFF_BANK: off_bank, L.LRN_LEN_BANK: bs.size, L.LRN_LOFF_BANK: L.LRN_HDR,
-               L.LRN_LLEN_BANK: bl.size, L.LRN_OFF_NET: off_net, L.LRN_LEN_NET: ns.size,
-               L.LRN_LOFF_NET: L.LRN_HDR + bl.size, L.LRN_LLEN_NET: nl.size,
-               L.LRN_OFF_C: off_c, L.LRN_NOUT: n_out, L.LRN_NSEC: nsec,
-               L.LRN_OFF_EFCOEF: off_ef, L.LRN_OFF_EFSTATE: off_efs, L.LRN_LAG: lag,
-               L.LRN_OFF_FLAGS: off_flags}
-        for k, v in hdr.items():
-            lay[k] = v
-        lay[L.LRN_HDR:L.LRN_HDR + bl.size] = bl
-        lay[L.LRN_HDR + bl.size:] = nl
+        bank_state, bank_layout = filterbank.kernel_args
+        net_state, net_layout = network.kernel_args
+        ints = {"n_outputs": n_out, "n_sections": 0 if sos is None else sos.shape[0], "lag": lag,
+                "bank_size": bank_state.size, "net_size": net_state.size,
+                "bank_layout": L.LRN_HDR, "bank_layout_len": bank_layout.size,
+                "net_layout": L.LRN_HDR + bank_layout.size, "net_layout_len": net_layout.size}
+        header, size = L.LEARNER.build(ints, 0)
+        layout = np.concatenate([header, bank_layout, net_layout])
         state = np.zeros(size)
-        state[off_bank:off_net] = bs
-        state[off_net:off_c] = ns
-        state[off_c:off_ef] = c
-        if nsec:
-            state[off_ef:off_efs] = sos.ravel()
-        state[off_flags + L.FLAG_LEARNING] = 1.0
+        views = L.LEARNER.views(header, state)
+        views["bank"][:] = bank_state
+        views["net"][:] = net_state
+        views["c"][:] = c
+        if sos is not None:
+            views["ef_coef"][:] = sos
+        views["scalars"][L.LS_LEARNING] = 1.0
 
-        self._state, self._layout = state, lay
-        self._c = state[off_c:off_ef]
-        self._ef_state = state[off_efs:off_flags]
-        self._flags = state[off_flags:off_flags + L.FLAG_LEN]
+        self._state, self._layout = state, layout
+        self._c, self._ef_state, self._scalars = views["c"], views["ef_state"], views["scalars"]
         self._sos = sos
         self._lag = lag
         self._bank, self._net = filterbank, network
-        filterbank._bind(state[off_bank:off_net])
-        network._bind(state[off_net:off_c])
+        filterbank._bind(views["bank"])
+        network._bind(views["net"])
         filterbank._owner = weakref.ref(self)
         network._owner = weakref.ref(self)
         self._adjoint = None
         if loop_response is not None:  # gradient-following mode: step/run go to its kernel
             from ._adjoint import AdjointState
-            self._adjoint = adj = AdjointState(state, lay, network, c, loop_response, lag,
-                                               off_flags + L.FLAG_LEARNING, off_flags + L.FLAG_TICKS, adjoint)
+            off_scalars = int(header[L.LEARNER.slot("scalars")])
+            self._adjoint = adj = AdjointState(state, layout, network, c, loop_response, lag,
+                                               off_scalars + L.LS_LEARNING, off_scalars + L.LS_TICKS, adjoint)
             self.step = adj.step
             self.run = functools.partial(adj.run, n_channels=filterbank.n_channels)
 
@@ -221,15 +209,12 @@ class ClosedLoopLearner:
         else:
             e = self._error_array(error)
             a = _tick_vec(self._state, self._layout, x, e)
-        if a - a != 0.0:
+        if not isfinite(a):
             self._raise_tick(x, error)
         return a
 
     def _error_array(self, error: Any) -> np.ndarray:
-        if isinstance(error, (list, tuple)) or (isinstance(error, np.ndarray) and error.ndim == 1
-                                                 and error.size != 1):
-            return as_float_array(error, "error", shape=(self.network.n_outputs,), finite=False)
-        return np.array([as_float(error, "error", finite=False)])
+        return as_error(error, self.network.n_outputs, finite=False)
 
     def _raise_tick(self, x: np.ndarray, error: Any) -> None:
         e = self._error_array(error)
@@ -280,18 +265,18 @@ class ClosedLoopLearner:
     @property
     def learning(self) -> bool:
         """False freezes the weights (the forward pass still runs)."""
-        return bool(self._flags[L.FLAG_LEARNING] != 0.0)
+        return bool(self._scalars[L.LS_LEARNING] != 0.0)
 
     @learning.setter
     def learning(self, value: bool) -> None:
         if not isinstance(value, (bool, np.bool_)):
             raise TypeError(f"learning must be a bool, got {type(value).__name__}")
-        self._flags[L.FLAG_LEARNING] = 1.0 if value else 0.0
+        self._scalars[L.LS_LEARNING] = 1.0 if value else 0.0
 
     @property
     def ticks(self) -> int:
         """Ticks completed since construction or the last ``reset``."""
-        return int(self._flags[L.FLAG_TICKS])
+        return int(self._scalars[L.LS_TICKS])
 
     @property
     def lag(self) -> int:
@@ -325,9 +310,9 @@ class ClosedLoopLearner:
         self._bank.reset()
         self._net.reset()
         self._ef_state[:] = 0.0
-        self._flags[L.FLAG_TICKS] = 0.0
-        self._flags[L.FLAG_STATUS] = 0.0
-        self._flags[L.FLAG_ESCRATCH] = 0.0
+        self._scalars[L.LS_TICKS] = 0.0
+        self._scalars[L.LS_STATUS] = 0.0
+        self._scalars[L.LS_ERROR_SLOT] = 0.0
         if self._adjoint is not None:
             self._adjoint.reset()
 

@@ -79,9 +79,8 @@ def test_learning_comparison_reports_every_rule_and_the_gradient_learner_is_at_l
 
 
 def test_Q_R_identified_from_a_csv_trace_matches_the_derived_model(tmp_path):
-    from rtcldl.zspace import line_follower_loop, q_r_from_trace, trace_from_csv
-
     from analysis import identification as ident
+    from rtcldl.zspace import line_follower_loop, q_r_from_trace, trace_from_csv
 
     s, _ = lf._sim()
     cfg = sim.SimConfig()

@@ -11,7 +11,6 @@ import subprocess
 import sys
 
 import pytest
-
 from fwtools import ROOT, build_all
 
 if importlib.util.find_spec("rtcldl.cli.robot") is None:   # the robot loop is another issue

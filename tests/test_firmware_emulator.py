@@ -9,11 +9,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from fwtools import (
-    CYCLES_PER_US, ERROR, HELLO, MOTOR, SENSORS, Reader, build_all, config, hello_req,
-    motor, open_serial,
+    CYCLES_PER_US,
+    ERROR,
+    HELLO,
+    MOTOR,
+    SENSORS,
+    Reader,
+    build_all,
+    config,
+    hello_req,
+    motor,
+    open_serial,
 )
+
 from rtcldl.robot.emulator import EmulatedArduino, Harness
 
 
@@ -259,7 +268,8 @@ def test_garbage_causes_no_reset_and_the_link_resynchronises(elf):
         rng = np.random.default_rng(5)
         junk = bytes(rng.integers(0, 256, size=3000, dtype=np.uint8))
         junk += b"\x55" * 200 + b"\x00"                      # an overlong frame
-        bad = bytearray(motor(7, 1, 1)); bad[3] ^= 0x10       # a corrupted MOTOR
+        bad = bytearray(motor(7, 1, 1))
+        bad[3] ^= 0x10       # a corrupted MOTOR
         ser.write(junk + bytes(bad) + motor(8, 50, 50))
         got = rd.read_until(lambda m: m.type == SENSORS and m.sensors["ack"] == 8)
         rep = got[-1]

@@ -8,7 +8,6 @@ import subprocess
 
 import numpy as np
 import pytest
-
 from fwtools import BUILD, VECTORS, body, cobs_decode, cobs_encode, make
 
 

@@ -14,7 +14,12 @@ from scipy.signal import lfilter
 control = pytest.importorskip("control")
 
 from rtcldl.zspace import (  # noqa: E402
-    ReflexLoop, delay, fit_arx, fit_fir, integrator, loop_response,
+    ReflexLoop,
+    delay,
+    fit_arx,
+    fit_fir,
+    integrator,
+    loop_response,
 )
 from rtcldl.zspace.learnstab import learning_rate_bound, phase_condition  # noqa: E402
 from rtcldl.zspace.loopfile import LoopFileError, load_loop, parse_loop  # noqa: E402

@@ -3,9 +3,8 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from types import SimpleNamespace
-
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest

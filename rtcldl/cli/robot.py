@@ -116,7 +116,7 @@ def run_command(args: argparse.Namespace) -> int:
     from rtcldl.robot.camera import CameraError
     from rtcldl.robot.link import ConnectError, VersionMismatch
     from rtcldl.robot.predictors import CalibrationError
-    from rtcldl.robot.session import SessionError, run_sim, run_hardware
+    from rtcldl.robot.session import SessionError, run_hardware, run_sim
     from rtcldl.sim import TrackError
 
     cfg = _config(args)

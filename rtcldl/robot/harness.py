@@ -77,7 +77,8 @@ class Harness:
     """
 
     def __init__(self, elf_path: str | os.PathLike[str], *, lockstep_us: float | None = None,
-                 tick_us: float | None = None, pace: float = 0.0, period_us: float | None = None, idle_run_ms: float | None = None,
+                 tick_us: float | None = None, pace: float = 0.0,
+                 period_us: float | None = None, idle_run_ms: float | None = None,
                  harness: str | os.PathLike[str] | None = None, timeout: float = 20.0) -> None:
         elf = Path(elf_path)
         if not elf.is_file():

@@ -64,7 +64,8 @@ class LoopStats:
             return float(np.percentile(x, f)) if x.size else None
 
         return {"ticks": self.ticks, "overruns": self.overruns, "tick_ms_p50": q(t, 50),
-                "tick_ms_p99": q(t, 99), "camera_ms_p50": q(np.asarray(self.camera_s) * 1e3, 50), "tick_ms_max": float(t.max()) if t.size else None,
+                "tick_ms_p99": q(t, 99), "camera_ms_p50": q(np.asarray(self.camera_s) * 1e3, 50),
+                "tick_ms_max": float(t.max()) if t.size else None,
                 "period_ms_p50": q(p, 50),
                 "period_jitter_ms_p99": q(np.abs(jit), 99) if p.size else None,
                 "frames_dropped": self.frames_dropped, "camera_dropouts": self.camera_dropouts,

@@ -104,13 +104,13 @@ def _run(cfg: RobotConfig, port: str, camera: Any, lockstep: bool, *, steps: int
          learner: Any, reflex_only: bool, log_dir: str | None, checkpoint: str | None,
          realtime: bool, calibrate: bool, online_calibration: bool,
          on_loop: Any = None) -> tuple[dict[str, Any], list[float]]:
+    import cv2
+
     from rtcldl.robot import ticklog as TL
     from rtcldl.robot.link import SerialLink
     from rtcldl.robot.loop import RobotLoop
     from rtcldl.robot.predictors import FramePredictors, LightSensorError
     from rtcldl.robot.realtime import enter_realtime, warm_kernels
-
-    import cv2
 
     warm_kernels(cfg)
     # One OpenCV thread: the pool's hand-offs wait for descheduled workers (measured: a

@@ -13,8 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from rtcldl.sim.records import (MAIN_ETA, REFERENCE_INIT, ClaimResult, Study, TrialRecord,
-                                quantiles, select)
+from rtcldl.sim.records import MAIN_ETA, REFERENCE_INIT, ClaimResult, Study, TrialRecord, quantiles, select
 
 __all__ = ["CLAIMS", "evaluate", "fmt", "main_trials", "pid_vs_learn", "anticipation"]
 

@@ -357,4 +357,3 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 # kept importable from here (it was defined in this module)
-from rtcldl.sim.learner_config import LearnerConfig  # noqa: E402

@@ -3,7 +3,6 @@ the shared drawing helpers.  The study's figures are in :mod:`rtcldl.sim.study_f
 from __future__ import annotations
 
 import os
-from typing import Any
 
 import numpy as np
 

@@ -82,7 +82,8 @@ def summarise(study: Study) -> dict[str, Any]:
             "success": quantiles(s for s in succ if s is not None),
             "n_success": sum(s is not None for s in succ), "n": len(ts), "lost": _lost(ts)}
     for r in select(study.records, exp="transfer", mode="frozen"):
-        ref = next((x for x in select(study.records, exp="transfer", mode="reflex") if x.world_key == r.world_key), None)
+        ref = next((x for x in select(study.records, exp="transfer", mode="reflex")
+                    if x.world_key == r.world_key), None)
         pid = next((x for x in select(study.records, exp="transfer", mode="pid") if x.world_key == r.world_key), None)
         row = out["transfer"].setdefault(r.track, {"reflex_tail": [], "pid_tail": [], "frozen_tail": [],
                                                    "ratio": [], "lost": 0, "pid_lost": 0})

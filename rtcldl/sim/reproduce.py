@@ -36,8 +36,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from rtcldl.sim.config import LearnerConfig, SimConfig
-from rtcldl.sim.records import (MAIN_ETA, REFERENCE_INIT, SWEEP_ETAS, Study, TrialRecord,
-                                TrialSpec)
+from rtcldl.sim.records import MAIN_ETA, REFERENCE_INIT, SWEEP_ETAS, Study, TrialRecord, TrialSpec
 from rtcldl.sim.track import BUILTIN_TRACKS, DEFAULT_TRACK
 
 __all__ = ["Plan", "full_plan", "quick_plan", "run_study", "plan_jobs", "grid_jobs", "best_pid",

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from rtcldl._checks import as_float, as_int
 from rtcldl.sim.config import LearnerConfig, SimConfig
 from rtcldl.sim.controllers import PID
 from rtcldl.sim.metrics import mean_abs, rms, sensor_midpoints, success_step, tail_rms
@@ -46,8 +47,7 @@ def make_learner(n_predictors: int, learning_rate: float, seed: int,
     import rtcldl
 
     lc = learner_config or LearnerConfig()
-    if isinstance(learning_rate, bool) or not isinstance(learning_rate, (int, float)) \
-            or not math.isfinite(learning_rate) or learning_rate < 0:
+    if as_float(learning_rate, "learning_rate") < 0:
         raise ValueError(f"learning_rate must be a finite number >= 0, got {learning_rate!r}")
     bank = rtcldl.FilterBank(n_channels=n_predictors, n_filters=lc.n_filters,
                              min_period=lc.min_period, max_period=lc.max_period, q=lc.q)
@@ -200,11 +200,8 @@ def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_ev
     """
     if not isinstance(world, World):
         raise TypeError(f"world must be a World, got {type(world).__name__}")
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
-        raise ValueError(f"steps must be an int >= 1, got {steps!r}")
-    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)) \
-            or record_every < 1:
-        raise ValueError(f"record_every must be an int >= 1, got {record_every!r}")
+    steps = as_int(steps, "steps", 1)
+    record_every = as_int(record_every, "record_every", 1)
     if controller is not None and not isinstance(controller, PID):
         raise TypeError(f"controller must be a PID or None, got {type(controller).__name__}")
     from rtcldl import DivergenceError

@@ -42,6 +42,9 @@ Example
 """
 from __future__ import annotations
 
+from rtcldl.zspace.errorfilter import ErrorFilter, design_error_filter
+from rtcldl.zspace.identify import IdentifiedModel, fit_arx, fit_fir, q_r_from_trace, trace_from_csv
+from rtcldl.zspace.linefollower import LineFollowerModel, line_follower_loop
 from rtcldl.zspace.models import (
     FrequencyResponse,
     ReflexLoop,
@@ -52,12 +55,9 @@ from rtcldl.zspace.models import (
     integrator,
     z_operator,
 )
-from rtcldl.zspace.systems import tf_coefficients
-from rtcldl.zspace.errorfilter import ErrorFilter, design_error_filter
-from rtcldl.zspace.linefollower import LineFollowerModel, line_follower_loop
 from rtcldl.zspace.plots import bode_plot, pole_zero_plot
 from rtcldl.zspace.response import loop_response
-from rtcldl.zspace.identify import IdentifiedModel, fit_arx, fit_fir, q_r_from_trace, trace_from_csv
+from rtcldl.zspace.systems import tf_coefficients
 
 __all__ = [
     "ReflexLoop",

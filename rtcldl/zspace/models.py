@@ -260,7 +260,8 @@ class ReflexLoop:
         """Unit-step response of ``which`` over ``n`` ticks."""
         return time_response(self.response(which), n, "step")
 
-    def frequency_response(self, omega: np.ndarray | None = None, which: str = "T_R", n: int = 512) -> FrequencyResponse:
+    def frequency_response(self, omega: np.ndarray | None = None, which: str = "T_R",
+                           n: int = 512) -> FrequencyResponse:
         """Frequency response of ``which`` (``omega`` in rad/s up to ``pi/dt``)."""
         return frequency_response(self.response(which), omega, n)
 
