@@ -357,3 +357,4 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 # kept importable from here (it was defined in this module)
+from rtcldl.sim.learner_config import LearnerConfig  # noqa: E402, F401
