@@ -71,6 +71,15 @@ def register(subparsers: Any) -> None:
                      help="seconds between checkpoints (default 10; one is always written at exit)")
     out.add_argument("--resume", action="store_true", help="continue from --checkpoint")
     out.add_argument("--json", action="store_true", help="print the summary as JSON")
+    view = p.add_argument_group("live view (README, 'Watch the loop in a browser')")
+    view.add_argument("--view", metavar="[HOST:]PORT",
+                      help="serve a live view of the loop (default host 127.0.0.1)")
+    view.add_argument("--view-token", metavar="TOKEN",
+                      help="enable the view's stop button for requests carrying TOKEN")
+    view.add_argument("--view-every", type=_number(1, 10000), default=100.0, metavar="MS",
+                      help="loop time between view snapshots (default 100 ms)")
+    view.add_argument("--speed", type=_number(0, 1e6), default=1.0,
+                      help="--replay with --view: times the logged rate (default 1; 0: flat out)")
     p.set_defaults(func=run_command)
 
 
@@ -96,17 +105,62 @@ def _print(summary: dict[str, Any], as_json: bool) -> None:
             print(f"{k:>22}: {summary[k]}")
 
 
-def run_command(args: argparse.Namespace) -> int:
-    if args.replay:
-        from rtcldl.robot.replay import replay
+def _open_view(args: argparse.Namespace) -> Any:
+    if not args.view:
+        if args.view_token:
+            raise ValueError("--view-token needs --view")
+        return None
+    from rtcldl.robot.view import open_view
 
-        try:
-            rep = replay(args.replay)
-        except (OSError, ValueError) as exc:
-            print(f"rtcldl robot --replay: {exc}", file=sys.stderr)
-            return 1
-        _print(rep, args.json)
-        return 0 if rep["identical"] else 3
+    return open_view(args.view, args.view_token)
+
+
+def _replay(args: argparse.Namespace, view: Any) -> int:
+    from rtcldl.robot.replay import replay
+
+    obs = None
+    try:
+        if view is not None:
+            from rtcldl.robot import ticklog as TL
+            from rtcldl.robot.config import RobotConfig
+            from rtcldl.robot.replay import resolve_log
+            from rtcldl.robot.view import ReplayObserver
+
+            log = TL.read_log(resolve_log(args.replay))
+            obs = ReplayObserver(RobotConfig.from_dict(log.header["config"]), len(log.records),
+                                 speed=args.speed, interval_s=args.view_every / 1e3,
+                                 lockstep=bool(log.header.get("lockstep")))
+            view.hub.attach(obs)
+        rep = replay(args.replay, observer=obs)
+    except (OSError, ValueError) as exc:
+        print(f"rtcldl robot --replay: {exc}", file=sys.stderr)
+        return 1
+    except RuntimeError as exc:  # ReplayStopped: the view's stop button
+        print(f"rtcldl robot --replay: {exc}", file=sys.stderr)
+        return 0
+    finally:
+        if obs is not None:
+            obs.finished = True
+    _print(rep, args.json)
+    return 0 if rep["identical"] else 3
+
+
+def run_command(args: argparse.Namespace) -> int:
+    try:
+        view = _open_view(args)
+    except (ValueError, OSError) as exc:
+        print(f"rtcldl robot: {exc}", file=sys.stderr)
+        return 2
+    try:
+        if args.replay:
+            return _replay(args, view)
+        return _run(args, view)
+    finally:
+        if view is not None:
+            view.close()
+
+
+def _run(args: argparse.Namespace, view: Any) -> int:
     if not args.sim and not args.port:
         print("rtcldl robot: give --port (hardware), --sim or --replay", file=sys.stderr)
         return 2
@@ -121,6 +175,14 @@ def run_command(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     loops: list[Any] = []
+
+    on_loop: Any = loops.append
+    if view is not None:
+        from rtcldl.robot.view import attach_loop
+
+        def on_loop(lp: Any) -> None:
+            loops.append(lp)
+            attach_loop(view, lp, args.view_every / 1e3)
 
     def on_signal(signum: int, frame: Any) -> None:
         for lp in loops:
@@ -139,7 +201,7 @@ def run_command(args: argparse.Namespace) -> int:
                               firmware=args.firmware, realtime=args.realtime,
                               reference=not args.no_reference and not args.reflex_only,
                               calibrate=args.calibrate, engine=args.engine,
-                              on_loop=loops.append)
+                              on_loop=on_loop)
         else:
             from rtcldl.robot.camera import OpenCVCamera, VideoFileCamera
 
@@ -151,7 +213,7 @@ def run_command(args: argparse.Namespace) -> int:
             summary = run_hardware(cfg, args.port, cam, steps=args.steps, log_dir=args.log,
                                    checkpoint=args.checkpoint, resume=args.resume,
                                    reflex_only=args.reflex_only, realtime=args.realtime,
-                                   calibrate=args.calibrate, on_loop=loops.append)
+                                   calibrate=args.calibrate, on_loop=on_loop)
     except (VersionMismatch, ConnectError, CameraError, SessionError, CalibrationError,
             TrackError) as exc:
         print(f"rtcldl robot: {exc}", file=sys.stderr)

@@ -117,6 +117,9 @@ class RobotLoop:
         self._down_since: float | None = None
         self.giveup_s = float(giveup_s)
         self._zeros = np.zeros(predictors.n_predictors)
+        # observer(loop, now, frame, p, e, a_p, a_r, flags) once per tick (the live view,
+        # rtcldl.robot.view); it must not block, and its time counts in tick_ms
+        self.observer: Callable[..., None] | None = None
 
     def request_stop(self, reason: str = "signal") -> None:
         """Ask the loop to stop at the end of the current tick (signal handlers call this)."""
@@ -139,6 +142,7 @@ class RobotLoop:
         e = a_p = a_r = 0.0
         left = right = 0
         p = self._zeros
+        frame = None
         sensors = link.sensors if link.linked else None
         if sensors is None or len(sensors.values) != self.error.n:
             st.link_down_ticks += 1
@@ -181,6 +185,8 @@ class RobotLoop:
             seq = link.send_motor(left, right) if self.stop_requested != "camera_lost" else None
             if seq is not None:
                 flags |= TL.FLAG_SENT
+        if self.observer is not None:
+            self.observer(self, now, frame, p, e, a_p, a_r, flags)
         done = self.clock()
         st.camera_s.append(cam_s)
         done -= cam_s  # the host's compute: without the time the source took to make the frame

@@ -32,8 +32,12 @@ def resolve_log(path: str | os.PathLike) -> str:
     return p
 
 
-def replay(path: str | os.PathLike) -> dict[str, Any]:
-    """Run the log's ticks through a fresh learner; a report with ``identical``."""
+def replay(path: str | os.PathLike, observer: Any = None) -> dict[str, Any]:
+    """Run the log's ticks through a fresh learner; a report with ``identical``.
+
+    ``observer(i, record, a_p, learner, same)``, if given, is called after each
+    compared tick (the live view, :class:`rtcldl.robot.view.ReplayObserver`).
+    """
     import rtcldl
 
     path = resolve_log(path)
@@ -72,6 +76,8 @@ def replay(path: str | os.PathLike) -> dict[str, Any]:
                 and cfg.offset_us(v_r) == int(r["right_us"])
         if not same:
             mismatches.append(i)
+        if observer is not None:
+            observer(i, r, a, learner, bool(same))
     return {"log": path, "ticks": int(len(recs)), "identical": not mismatches,
             "mismatches": len(mismatches), "first_mismatch": mismatches[0] if mismatches else None,
             "learner_ticks": int(np.count_nonzero(recs["flags"] & TL.FLAG_LEARNER)),
