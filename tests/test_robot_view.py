@@ -66,9 +66,12 @@ def _fake_loop(lockstep=True, learner=None):
     return loop
 
 
+_YY, _XX = np.mgrid[0:480, 0:640]
+_BASE = (_XX + _YY // 3).astype(np.uint8)
+
+
 def _frame(k):
-    yy, xx = np.mgrid[0:480, 0:640]
-    return ((xx + 7 * k + yy // 3) % 256).astype(np.uint8)
+    return _BASE + np.uint8(7 * k % 256)  # uint8 wraps around: a different image per k
 
 
 def _tick(obs, loop, k, frame=True):
@@ -126,7 +129,9 @@ def test_hub_encodes_the_frame_once_and_builds_the_state():
     obs = LoopObserver(loop, interval_s=0.1)
     hub = ViewHub()
     hub.attach(obs)
-    assert not hub.poll(now=0.0)  # nothing published yet (and a first rebuild only after 0.5 s)
+    assert hub.poll(now=0.0)  # nothing published yet, but the loop's state is news
+    assert "tick" not in json.loads(hub.state_json) and hub.jpeg is None
+    assert not hub.poll(now=0.1)  # nothing new: no rebuild (until 0.5 s have passed)
     for k in range(4):
         _tick(obs, loop, k)
     assert hub.poll(now=1.0)

@@ -65,6 +65,7 @@ class ViewHub:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_build = 0.0
+        self._last_state: tuple[str, str] | None = None
 
     # ------------------------------------------------------------------ control
     def attach(self, source: Any) -> None:
@@ -104,7 +105,8 @@ class ViewHub:
     def poll(self, now: float | None = None) -> bool:
         """Take the newest snapshot if there is one; True if the state was rebuilt.
 
-        Without a new snapshot the state is still rebuilt every 0.5 s (health, a stop).
+        Without a new snapshot the state is rebuilt when the loop's state changes (a stop)
+        and every 0.5 s (health).
         """
         src = self.source
         if src is None:
@@ -112,18 +114,19 @@ class ViewHub:
         now = time.monotonic() if now is None else now
         snap = src.slot.latest()
         fresh = snap is not None and snap.seq != self._seen
-        if not fresh and now - self._last_build < 0.5:
+        state, reason = src.state()
+        if not fresh and now - self._last_build < 0.5 and (state, reason) == self._last_state:
             return False
+        self._last_state = (state, reason)
         self._last_build = now
         jpeg = None
         if fresh:
             self._seen = snap.seq
             if snap.frame is not None:
                 jpeg = self._encode(src, snap.frame)
-            self._take_series(src, snap.n_series)
             if snap.t >= self._wd_next:
                 self._sample_wd(src, snap.t)
-        state, reason = src.state()
+        self._take_series(src, src.series.n)  # n is bumped after each sample is written
         doc: dict[str, Any] = {"state": state, "reason": reason, "kind": src.kind,
                                "health": {k: _num(v) if isinstance(v, float) else v
                                           for k, v in src.health().items()},
