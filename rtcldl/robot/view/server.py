@@ -3,7 +3,7 @@
 Endpoints (all GET unless said): ``/`` the page, ``/view.js`` and ``/view.css``
 (shipped in the package), ``/state.json`` one state with the plots' history,
 ``/events`` the same as Server-Sent Events (one event per new state; a slow
-client simply gets fewer), ``/frame.jpg`` the newest camera frame, and
+client simply gets fewer; ``/state.json?c=CURSOR`` polls the same), ``/frame.jpg`` the newest camera frame, and
 ``POST /stop`` (only with a token, sent as the ``X-View-Token`` header).
 Anything else is a 404/405/501; the standard library answers oversized
 request lines and headers (414/431).  A client error or a vanished client
@@ -107,8 +107,13 @@ class _Handler(BaseHTTPRequestHandler):
         if path in _STATIC:
             name, ctype = _STATIC[path]
             self._send(200, srv.static[name], ctype)
-        elif path == "/state.json":
-            self._send(200, srv.event(None)[0], "application/json")
+        elif path == "/state.json":  # ?c=N.EPOCH.COUNT: only what that client has not had
+            cursor = None
+            query = urlsplit(self.path).query
+            m = query[2:].split(".") if query.startswith("c=") else []
+            if len(m) == 3 and all(x.lstrip("-").isdigit() for x in m):
+                cursor = tuple(int(x) for x in m)
+            self._send(200, srv.event(cursor)[0], "application/json")
         elif path == "/frame.jpg":
             jpeg = srv.hub.jpeg
             if jpeg is None:
@@ -214,7 +219,8 @@ class _Server(ThreadingHTTPServer):
         series, n = hub.series_since(n)
         wd, epoch, count = hub.wd_since(epoch, count)
         body = (b'{"s": ' + state + b', "series": ' + json.dumps(series).encode()
-                + b', "wd": ' + json.dumps(wd).encode() + b'}')
+                + b', "wd": ' + json.dumps(wd).encode()
+                + b', "cursor": "%d.%d.%d"}' % (n, epoch, count))
         return body, (n, epoch, count)
 
 

@@ -99,8 +99,8 @@
     for (const k of ["E", "A_P", "A_R"]) for (const v of series[k]) { if (v < lo) lo = v; if (v > hi) hi = v; }
     const map = axes(ctx, cv.width, cv.height, 50, x0, x1, lo, hi, "time (s, ticks × 1/rate)");
     lines(ctx, map, t, series.A_R, "#999");
-    lines(ctx, map, t, series.E, "#d62728");
     lines(ctx, map, t, series.A_P, "#1f77b4");
+    lines(ctx, map, t, series.E, "#d62728");
     legend(ctx, [["E", "#d62728"], ["A_P", "#1f77b4"], ["αE", "#999"]], 60);
   }
 
@@ -173,6 +173,16 @@
     }
   }
 
+  function poll(every) {                   // ?poll=MS: plain requests instead of the event stream
+    let cursor = "";
+    const next = () => fetch("/state.json" + (cursor ? "?c=" + cursor : ""), { cache: "no-store" })
+      .then((r) => r.json())
+      .then((msg) => { cursor = msg.cursor; $("conn").textContent = "live (polling)"; update(msg); })
+      .catch(() => { $("conn").textContent = "disconnected – retrying"; })
+      .finally(() => setTimeout(next, every));
+    next();
+  }
+
   function connect() {
     const es = new EventSource("/events");
     es.onopen = () => { $("conn").textContent = "live"; };
@@ -182,7 +192,12 @@
 
   window.addEventListener("DOMContentLoaded", () => {
     const img = $("frame");
-    img.onload = () => { loading = false; frames += 1; document.body.dataset.frames = String(frames); };
+    img.onload = () => {
+      loading = false; frames += 1;
+      const r = $("cam").getBoundingClientRect();   // where the image is, for tests and tools
+      document.body.dataset.frames = String(frames);
+      document.body.dataset.cam = [r.left, r.top, r.width, r.height].map(Math.round).join(",");
+    };
     img.onerror = () => { loading = false; };
     if (token) {
       const b = $("stop");
@@ -190,6 +205,8 @@
       b.onclick = () => fetch("/stop", { method: "POST", headers: { "X-View-Token": token } })
         .then((r) => { b.textContent = r.ok ? "Stopping…" : "Refused (" + r.status + ")"; });
     }
-    plot(); plotWd(); connect();
+    const every = Number(new URLSearchParams(location.search).get("poll"));
+    plot(); plotWd();
+    if (every > 0 || !window.EventSource) poll(every > 0 ? every : 500); else connect();
   });
 })();
