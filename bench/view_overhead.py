@@ -7,8 +7,8 @@ Target (issue 14): with ``--view`` and three browsers attached, the loop's
 ``--repeats`` of each, and the report gives the median of each condition's
 p99 (and p50) and their ratio.  The three clients run in a separate process
 (as browsers on a laptop would, though here they share the machine's two
-cores with the loop): each follows ``/events`` and fetches ``/frame.jpg``
-for every new frame, as the page does.
+cores with the loop): each follows ``/events`` and ``/frame.mjpg``, as the
+page does.
 
     python bench/view_overhead.py [--ticks 900] [--repeats 3] [--rate 30] [--clients 3] [--json]
 """
@@ -26,22 +26,34 @@ CLIENT = r'''
 import http.client, json, sys, threading
 port, n = int(sys.argv[1]), int(sys.argv[2])
 stats = [[0, 0] for _ in range(n)]
+def frames(k):
+    c = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+    c.request("GET", "/frame.mjpg"); r = c.getresponse()
+    try:
+        while True:
+            head = b""
+            while not head.endswith(b"\r\n\r\n"):
+                line = r.fp.readline()
+                if not line:
+                    return
+                head += line
+            n = int(head.rsplit(b"Content-Length: ", 1)[1].split(b"\r\n")[0])
+            r.fp.read(n + 2)
+            stats[k][1] += 1
+    except OSError:
+        return
 def client(k):
+    threading.Thread(target=frames, args=(k,), daemon=True).start()
     c = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
     c.request("GET", "/events"); r = c.getresponse()
-    img = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
-    last = None
     try:
         while True:
             line = r.fp.readline()
             if not line:
                 return
             if line.startswith(b"data: "):
+                json.loads(line[6:])
                 stats[k][0] += 1
-                seq = json.loads(line[6:])["s"].get("frame_seq")
-                if seq is not None and seq != last:
-                    img.request("GET", "/frame.jpg?seq=%d" % seq); img.getresponse().read()
-                    stats[k][1] += 1; last = seq
     except OSError:
         return
 ts = [threading.Thread(target=client, args=(k,), daemon=True) for k in range(n)]
@@ -115,7 +127,8 @@ def main() -> None:
     print(f"p99 with / without: {report['p99_ratio']:.3f} (target <= 1.05); p50 ratio "
           f"{report['p50_ratio']:.3f}; load average {report['load_average'][0]:.1f}")
     ev = [sum(s[0] for s in r.get("clients", [])) for r in runs["with"]]
-    print(f"events received by the {a.clients} clients per run: {ev}")
+    fr = [sum(s[1] for s in r.get("clients", [])) for r in runs["with"]]
+    print(f"events / frames received by the {a.clients} clients per run: {ev} / {fr}")
 
 
 if __name__ == "__main__":

@@ -259,6 +259,15 @@ def test_endpoints_status_codes_and_content_types(served):
     assert _req(v, "GET", "/view.css")[:2] == (200, "text/css; charset=utf-8")
     status, ctype, body = _req(v, "GET", "/frame.jpg?seq=2")
     assert status == 200 and ctype == "image/jpeg" and body[:2] == b"\xff\xd8"
+    c = http.client.HTTPConnection("127.0.0.1", v.port, timeout=10)
+    c.request("GET", "/frame.mjpg")
+    r = c.getresponse()  # the stream: one part per new frame
+    assert r.status == 200 and r.getheader("Content-Type") == \
+        "multipart/x-mixed-replace; boundary=frame"
+    head = r.fp.readline() + r.fp.readline() + r.fp.readline() + r.fp.readline()
+    assert head.startswith(b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: ")
+    assert r.fp.read(int(head.split(b": ")[-1])) == served.hub.jpeg
+    c.close()
     status, ctype, body = _req(v, "GET", "/state.json")
     doc = json.loads(body)
     assert doc["s"]["tick"] == 3 and len(doc["series"]["t"]) == 4 and doc["s"]["state"] == "learning"

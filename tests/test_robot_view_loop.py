@@ -88,7 +88,10 @@ def _hostile(port, seen, done):
         seen.append(("431", int(_raw_status(port, b"GET / HTTP/1.1\r\nX: " + b"z" * 70000
                                                 + b"\r\n\r\n"))))
         seen.append(("414", int(_raw_status(port, b"GET /" + b"q" * 70000 + b" HTTP/1.1\r\n\r\n"))))
-        seen.append(("200", int(_vanishing_stream(port))))
+        # a stream slot is freed when the next write to the vanished client fails, so in a
+        # flood of them the server may answer 503 (too many live clients) for a while
+        code = int(_vanishing_stream(port))
+        seen.append(("200" if code == 200 else "503", code))
 
 
 def _run(tmp, view=None, clients=False, steps=STEPS, token_thread=None):
@@ -129,7 +132,8 @@ def test_hostile_clients_never_disturb_the_loop(tmp_path):
     for f in FIELDS:  # the same run, bit for bit, with the view and its hostile clients
         assert np.array_equal(a[f], b[f]), f
     assert seen, "the hostile client got no request in while the loop ran"
-    assert all(int(want) == got_code for want, got_code in seen), seen
+    assert all(int(want) == code for want, code in seen), [x for x in seen if int(x[0]) != x[1]]
+    assert ("200", 200) in seen  # some vanishing streams were served
     assert got["ctype"] == "text/event-stream"
     ticks = got.get("ticks", [])
     assert len(set(ticks)) >= 3 and ticks == sorted(ticks) and ticks[-1] >= STEPS - 10

@@ -42,7 +42,7 @@ class ViewHub:
         Loop time between weight-distance samples (doubles whenever the history fills).
     """
 
-    def __init__(self, poll_s: float = 0.02, jpeg_quality: int = 75, wd_every_s: float = 1.0):
+    def __init__(self, poll_s: float = 0.05, jpeg_quality: int = 75, wd_every_s: float = 1.0):
         self.poll_s, self.jpeg_quality = float(poll_s), int(jpeg_quality)
         self.source: Any = None
         self.cond = threading.Condition()

@@ -158,15 +158,14 @@ class LoopObserver(_Publisher):
 
 def _health(tick_ms: np.ndarray, per_ms: np.ndarray, dt: float | None, ticks: int, overruns: Any,
             dropped: Any, link_errors: Any, reconnects: Any) -> dict[str, Any]:
-    def q(x: np.ndarray, f: float) -> float | None:
-        return float(np.percentile(x, f)) if x.size else None
+    def q(x: np.ndarray, f: list[float]) -> list[float | None]:
+        return [float(v) for v in np.percentile(x, f)] if x.size else [None] * len(f)
 
-    jit = np.abs(per_ms - dt * 1e3) if dt else np.abs(per_ms - np.median(per_ms)) if per_ms.size \
-        else per_ms
-    med = q(per_ms, 50)
+    (med,) = q(per_ms, [50])
+    jit = np.abs(per_ms - (dt * 1e3 if dt else med)) if per_ms.size else per_ms
+    p50, p99 = q(tick_ms, [50, 99])
     return {"ticks": int(ticks), "rate_hz": 1e3 / med if med else None,
-            "tick_ms_p50": q(tick_ms, 50), "tick_ms_p99": q(tick_ms, 99),
-            "jitter_ms_p99": q(jit, 99), "overruns": overruns, "frames_dropped": dropped,
+            "tick_ms_p50": p50, "tick_ms_p99": p99, "jitter_ms_p99": q(jit, [99])[0], "overruns": overruns, "frames_dropped": dropped,
             "link_errors": link_errors, "reconnects": reconnects, "window": int(tick_ms.size)}
 
 

@@ -3,7 +3,8 @@
 Endpoints (all GET unless said): ``/`` the page, ``/view.js`` and ``/view.css``
 (shipped in the package), ``/state.json`` one state with the plots' history,
 ``/events`` the same as Server-Sent Events (one event per new state; a slow
-client simply gets fewer; ``/state.json?c=CURSOR`` polls the same), ``/frame.jpg`` the newest camera frame, and
+client simply gets fewer; ``/state.json?c=CURSOR`` polls the same), ``/frame.jpg`` the newest camera frame, ``/frame.mjpg`` every new frame as an
+MJPEG stream (what the page shows), and
 ``POST /stop`` (only with a token, sent as the ``X-View-Token`` header).
 Anything else is a 404/405/501; the standard library answers oversized
 request lines and headers (414/431).  A client error or a vanished client
@@ -122,6 +123,8 @@ class _Handler(BaseHTTPRequestHandler):
                 self._send(200, jpeg, "image/jpeg")
         elif path == "/events":
             self._events()
+        elif path == "/frame.mjpg":
+            self._mjpeg()
         elif path == "/stop":
             self._send(405, b"use POST\n", extra={"Allow": "POST"})
         else:
@@ -191,6 +194,37 @@ class _Handler(BaseHTTPRequestHandler):
             srv.streams.release()
 
 
+    def _mjpeg(self) -> None:
+        """Each new frame as one part of a ``multipart/x-mixed-replace`` stream (no request per
+        frame); a client that takes a frame slowly gets the newest one when it is ready."""
+        srv = self.server
+        if not srv.streams.acquire(blocking=False):
+            self._send(503, b"too many live clients\n", extra={"Retry-After": "5"})
+            return
+        try:
+            self.send_response(200)
+            self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
+            self.send_header("Cache-Control", "no-store")
+            self.send_header("X-Content-Type-Options", "nosniff")
+            self.end_headers()
+            self.close_connection = True
+            hub, sent = srv.hub, -1
+            while not srv.closing:
+                with hub.cond:
+                    if hub.jpeg_seq == sent or hub.jpeg is None:
+                        hub.cond.wait(timeout=1.0)
+                    jpeg, seq = hub.jpeg, hub.jpeg_seq
+                if jpeg is None or seq == sent:
+                    continue
+                sent = seq
+                self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: %d"
+                                 b"\r\n\r\n" % len(jpeg) + jpeg + b"\r\n")
+        except (OSError, ValueError):
+            srv.vanished += 1
+        finally:
+            srv.streams.release()
+
+
 class _Server(ThreadingHTTPServer):
     daemon_threads = True
     allow_reuse_address = True
@@ -205,23 +239,37 @@ class _Server(ThreadingHTTPServer):
         self.closing = False
         self.stops = 0
         self.vanished = 0
+        self._memo: dict[Any, tuple[bytes, Any]] = {}
         super().__init__(addr, _Handler)
 
     def handle_error(self, request: Any, client_address: Any) -> None:
         pass  # a broken client is that client's problem; the stdlib would print a traceback
 
     def event(self, cursor: Any) -> tuple[bytes, Any]:
-        """The state, and the plot samples the client with ``cursor`` has not had."""
+        """The state, and the plot samples the client with ``cursor`` has not had.
+
+        Clients that keep up share a cursor, so the body is built once per state for all
+        of them (a memo of the last few).
+        """
         hub = self.hub
-        n, epoch, count = cursor if cursor is not None else (0, -1, 0)
         with hub.cond:
+            key = (cursor, hub.version)
+            hit = self._memo.get(key)
+            if hit is not None:
+                return hit
             state = hub.state_json
+        n, epoch, count = cursor if cursor is not None else (0, -1, 0)
         series, n = hub.series_since(n)
         wd, epoch, count = hub.wd_since(epoch, count)
         body = (b'{"s": ' + state + b', "series": ' + json.dumps(series).encode()
                 + b', "wd": ' + json.dumps(wd).encode()
                 + b', "cursor": "%d.%d.%d"}' % (n, epoch, count))
-        return body, (n, epoch, count)
+        out = (body, (n, epoch, count))
+        with hub.cond:
+            if len(self._memo) >= 8:
+                self._memo.clear()
+            self._memo[key] = out
+        return out
 
 
 class ViewServer:
@@ -236,11 +284,11 @@ class ViewServer:
     hub : ViewHub or None
         The state source (a new one, started here, if None).
     max_streams : int
-        Live ``/events`` clients at once; more get 503.
+        Live streams (``/events``, ``/frame.mjpg``; a page holds one of each) at once; more get 503.
     """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8080, token: str | None = None,
-                 hub: ViewHub | None = None, max_streams: int = 8):
+                 hub: ViewHub | None = None, max_streams: int = 16):
         if token is not None and (not isinstance(token, str) or not token):
             raise ValueError("token must be a non-empty string or None")
         self._own_hub = hub is None

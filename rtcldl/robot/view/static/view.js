@@ -6,7 +6,7 @@
   const WINDOW = 30;                       // s shown in the scrolling plot
   const series = { t: [], E: [], A_P: [], A_R: [] };
   const wd = { t: [], d: [] };
-  let events = 0, frames = 0, frameSeq = null, loading = false, geometry = null;
+  let events = 0, frames = 0, frameSeq = null, loading = false, geometry = null, mjpeg = false;
   const token = new URLSearchParams(location.hash.slice(1)).get("token");
 
   function fmt(v, digits, unit) {
@@ -166,7 +166,9 @@
     if (msg.wd && (msg.wd.reset || msg.wd.t.length)) { append(wd, msg.wd, ["t", "d"]); plotWd(); }
     $("noframe").hidden = s.frame_seq !== null;
     $("noframe").textContent = s.kind === "replay" ? "a tick log holds no camera frames (predictors only)" : "no camera frame (yet)";
-    if (s.frame_seq !== null && s.frame_seq !== frameSeq && !loading) {
+    if (s.frame_seq !== null && mjpeg) {
+      if (!$("frame").src) $("frame").src = "/frame.mjpg";   // the server pushes every new frame
+    } else if (s.frame_seq !== null && s.frame_seq !== frameSeq && !loading) {
       loading = true;                      // one frame in flight: a slow browser skips frames
       frameSeq = s.frame_seq;
       $("frame").src = "/frame.jpg?seq=" + s.frame_seq;
@@ -207,6 +209,7 @@
     }
     const every = Number(new URLSearchParams(location.search).get("poll"));
     plot(); plotWd();
-    if (every > 0 || !window.EventSource) poll(every > 0 ? every : 500); else connect();
+    if (every > 0 || !window.EventSource) poll(every > 0 ? every : 500);
+    else { mjpeg = true; connect(); }
   });
 })();
