@@ -42,8 +42,8 @@ def main() -> int:
             return 1
         time.sleep(a.wait)
         with tempfile.TemporaryDirectory() as profile:
-            subprocess.run([browser, *FLAGS, f"--user-data-dir={profile}", "--timeout=5000",
-                            f"--screenshot={a.out}", m.group(1)], check=True,
+            subprocess.run([browser, *FLAGS, f"--user-data-dir={profile}", "--virtual-time-budget=3000",
+                            f"--screenshot={a.out}", m.group(1) + "?poll=100"], check=True,
                            stderr=subprocess.DEVNULL, timeout=120)
         print(f"wrote {a.out}")
         return 0

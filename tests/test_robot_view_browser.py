@@ -80,9 +80,11 @@ def robot():
 
 
 def _dump(url):
-    # --dump-dom serialises the DOM when the page has loaded; a virtual-time budget lets the
-    # page's timers run first, which needs the polling client (an open event stream would
-    # keep virtual time from advancing).  The screenshot below uses the event stream.
+    # --dump-dom and --screenshot capture the page when it has loaded; a virtual-time budget
+    # lets the page's timers run first.  That needs the polling client: the event stream and
+    # the MJPEG stream never finish loading, so virtual time would not advance (and with
+    # --timeout instead, the capture showed a stale first paint in some runs).  Those two
+    # streams are tested from Python (test_robot_view*.py).
     return chromium(url + "?poll=100", "--virtual-time-budget=3000", "--dump-dom")
 
 
@@ -104,7 +106,7 @@ def test_page_values_update(robot):
 def test_screenshot_shows_the_camera_image(robot, tmp_path):
     x, y, w, h = map(int, _dom_values(_dump(robot))[0]["cam"].split(","))
     shot = tmp_path / "view.png"
-    chromium(robot, "--timeout=5000", f"--screenshot={shot}")  # the live page, event stream
+    chromium(robot + "?poll=100", "--virtual-time-budget=3000", f"--screenshot={shot}")
     img = cv2.imread(str(shot))
     assert img is not None and img.shape[:2] == (1100, 1400)
     cam = img[y + 4:y + h - 4, x + 4:x + w - 4].astype(np.int16)
