@@ -1,6 +1,6 @@
 """Regenerate docs/robot_view.png: the live view of ``rtcldl robot --sim`` in headless Chromium.
 
-    python docs/robot_view_screenshot.py [--out docs/robot_view.png] [--wait 40]
+    python docs/robot_view_screenshot.py [--out docs/robot_view.png] [--wait 20]
 
 Starts the simulated robot at 30 Hz (eta 0.05, which learns in the simulation; see the
 README) with ``--view 127.0.0.1:0``, lets it run ``--wait`` seconds so the plots fill,
@@ -26,7 +26,7 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="docs/robot_view.png")
-    ap.add_argument("--wait", type=float, default=40.0, help="seconds of driving before the shot")
+    ap.add_argument("--wait", type=float, default=20.0, help="seconds of driving before the shot")
     a = ap.parse_args()
     browser = shutil.which("chromium") or shutil.which("chromium-browser")
     if browser is None:
