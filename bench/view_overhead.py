@@ -4,7 +4,7 @@ Target (issue 14): with ``--view`` and three browsers attached, the loop's
 ``tick_ms_p99`` stays within 5 % of the figure without the view.  Each run is
 ``rtcldl robot --sim`` at ``--rate`` Hz (default 30, the robot's rate) for
 ``--ticks`` ticks, no reference run; runs alternate without/with the view,
-``--repeats`` of each, and the report gives the median of each condition's
+``--repeats`` of each in ABBA order, and the report gives the median of each condition's
 p99 (and p50) and their ratio.  The three clients run in a separate process
 (as browsers on a laptop would, though here they share the machine's two
 cores with the loop): each follows ``/events`` and ``/frame.mjpg``, as the
@@ -108,8 +108,9 @@ def main() -> None:
     a = ap.parse_args()
     one(60, a.rate, True, 1)  # warm-up: kernels compiled/loaded, OpenCV initialised
     runs: dict[str, list] = {"without": [], "with": []}
-    for _ in range(a.repeats):
-        for cond in ("without", "with"):
+    for r in range(a.repeats):
+        # ABBA order: a load that drifts during the bench weighs on both conditions alike
+        for cond in (("without", "with") if r % 2 == 0 else ("with", "without")):
             runs[cond].append(one(a.ticks, a.rate, cond == "with", a.clients))
     med = {c: {k: statistics.median(r[k] for r in rs) for k in ("tick_ms_p99", "tick_ms_p50")}
            for c, rs in runs.items()}
