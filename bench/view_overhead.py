@@ -98,6 +98,38 @@ def one(ticks: int, rate: float, view: bool, clients: int) -> dict:
             **got}
 
 
+def observer_cost(ticks: int = 3000) -> dict:
+    """The observer's own time per call: median on ticks that publish and on those that don't."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from rtcldl.robot.config import RobotConfig
+    from rtcldl.robot.loop import LoopStats
+    from rtcldl.robot.predictors import FramePredictors
+    from rtcldl.robot.view import LoopObserver
+
+    cfg = RobotConfig()
+    loop = SimpleNamespace(config=cfg, predictors=FramePredictors(cfg), stats=LoopStats(),
+                           lockstep=False)
+    obs = LoopObserver(loop, 0.1)  # at 30 Hz: every third tick publishes
+    grey = (np.arange(480 * 640) % 251).astype(np.uint8).reshape(480, 640)
+    out = {}
+    for name, frame in (("grey", grey), ("bgr", np.dstack([grey] * 3))):
+        ts = np.empty(ticks)
+        p = np.zeros(48)
+        for k in range(ticks):
+            t0 = time.perf_counter()
+            obs(loop, 0.0, frame, p, 0.1, 0.2, 0.3, 3)
+            ts[k] = time.perf_counter() - t0
+            loop.stats.ticks += 1
+        pub = np.zeros(ticks, bool)
+        pub[::obs.interval_ticks] = True
+        out[name] = {"publish_us": float(np.median(ts[pub]) * 1e6),
+                     "other_us": float(np.median(ts[~pub]) * 1e6)}
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--ticks", type=int, default=900)
@@ -114,7 +146,7 @@ def main() -> None:
             runs[cond].append(one(a.ticks, a.rate, cond == "with", a.clients))
     med = {c: {k: statistics.median(r[k] for r in rs) for k in ("tick_ms_p99", "tick_ms_p50")}
            for c, rs in runs.items()}
-    report = {"ticks": a.ticks, "rate_hz": a.rate, "repeats": a.repeats, "clients": a.clients,
+    report = {"observer": observer_cost(), "ticks": a.ticks, "rate_hz": a.rate, "repeats": a.repeats, "clients": a.clients,
               "median": med, "p99_ratio": med["with"]["tick_ms_p99"] / med["without"]["tick_ms_p99"],
               "p50_ratio": med["with"]["tick_ms_p50"] / med["without"]["tick_ms_p50"],
               "load_average": os.getloadavg(), "runs": runs}
@@ -128,6 +160,9 @@ def main() -> None:
     print(f"p99 with / without: {report['p99_ratio']:.3f} (target <= 1.05); p50 ratio "
           f"{report['p50_ratio']:.3f}; load average {report['load_average'][0]:.1f}")
     ev = [sum(s[0] for s in r.get("clients", [])) for r in runs["with"]]
+    for name, c in report["observer"].items():
+        print(f"observer, {name} 640x480 frame: {c['other_us']:.1f} us per tick, "
+              f"{c['publish_us']:.1f} us on a publishing tick")
     fr = [sum(s[1] for s in r.get("clients", [])) for r in runs["with"]]
     print(f"events / frames received by the {a.clients} clients per run: {ev} / {fr}")
 
