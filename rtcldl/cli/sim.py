@@ -80,6 +80,10 @@ def register(subparsers: Any) -> None:
                        help=f"--mode pid: {text} gain in units of alpha (default: {v:g})")
     p.add_argument("--learning-rate", type=_rate, default=1e-2, metavar="ETA",
                    help="learning rate eta (default: 1e-2)")
+    p.add_argument("--loop-response", choices=("none", "measured"), default="none",
+                   help="--mode learn: 'none' learns from E itself (the paper's T_R = 1); "
+                        "'measured' follows the gradient of E^2 through the reflex loop's "
+                        "impulse response measured in this world (default: none)")
     p.add_argument("--steps", type=_positive_int, default=5000, help="steps (default: 5000)")
     p.add_argument("--seed", type=_non_negative_int, default=0,
                    help="seed of the sensor noise and the network's initial weights (default: 0)")
@@ -121,7 +125,7 @@ def _fail(cmd: str, msg: str) -> int:
 
 def run_sim(args: argparse.Namespace) -> int:
     """Run ``rtcldl sim``; returns the exit code."""
-    from rtcldl.sim.config import SimConfig
+    from rtcldl.sim.config import LearnerConfig, SimConfig
     from rtcldl.sim.controllers import PID
     from rtcldl.sim.track import Track, TrackError
     from rtcldl.sim.trial import make_learner, run_trial
@@ -139,7 +143,9 @@ def run_sim(args: argparse.Namespace) -> int:
 
     def one(mode: str):
         world = World(config, track=track, engine=args.engine, seed=args.seed, raster=raster)
-        learner = make_learner(config.n_predictors, args.learning_rate, args.seed) if mode == "learn" else None
+        lconfig = LearnerConfig(loop_response=None if args.loop_response == "none" else args.loop_response)
+        learner = make_learner(config.n_predictors, args.learning_rate, args.seed, lconfig,
+                               sim_config=config) if mode == "learn" else None
         pid = PID(args.kp, args.ki, args.kd, dt=config.dt) if mode == "pid" else None
         res = run_trial(world, learner, args.steps, record_every=record, mode=mode, controller=pid)
         if mode != "learn":
@@ -176,6 +182,7 @@ def run_sim(args: argparse.Namespace) -> int:
         "learning_rate": args.learning_rate if args.mode == "learn" else 0.0,
         "seed": args.seed, "track": track.name, "engine": args.engine, "preset": args.preset,
         "pid": [args.kp, args.ki, args.kd] if args.mode == "pid" else None,
+        "loop_response": args.loop_response if args.mode == "learn" else None,
         "rms_error": result.rms_error, "tail_rms_error": result.tail_rms_error,
         "mean_abs_error": result.mean_abs_error,
         "line_distance_rms_cm": result.line_distance_rms_cm,

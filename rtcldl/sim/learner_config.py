@@ -5,7 +5,10 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["LearnerConfig"]
+__all__ = ["LearnerConfig", "LOOP_RESPONSES"]
+
+#: ``LearnerConfig.loop_response``: how the learner credits ``E`` to past actions.
+LOOP_RESPONSES = (None, "measured")
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,17 @@ class LearnerConfig:
         Learner timing: 0 or 1 (see :class:`rtcldl.ClosedLoopLearner`), or ``k >= 2`` to
         pair ``E_t`` with the forward pass of tick ``t - k``
         (:class:`rtcldl.sim.pairing.DelayedPairing`, for a plant with actuation delay).
+    loop_response : {None, "measured"}
+        None: the paper's rule (``T_R = 1``: learn from ``E`` itself).
+        ``"measured"``: follow the gradient of ``1/2 sum E^2`` through the reflex
+        loop (``ClosedLoopLearner(loop_response=h, adjoint="incremental")``), with
+        ``h`` the closed-loop impulse response of ``E`` to an ``A_P`` pulse
+        measured in the trial's own world
+        (:func:`rtcldl.sim.loopresponse.measured_loop_response`, ``K`` =
+        ``loop_response_len`` samples, unit DC gain).  Needs ``lag`` 0 or 1.
+    loop_response_len : int
+        ``K`` for ``loop_response="measured"`` (90 covers the ``paper`` preset's
+        ringing to 0.1 % of its peak).
     """
 
     n_filters: int = 5
@@ -54,6 +68,15 @@ class LearnerConfig:
     init: str = "uniform_symmetric"
     init_scale: tuple[float, ...] | float | None = (1.0, 1.0, 0.0)
     lag: int = 1
+    loop_response: str | None = None
+    loop_response_len: int = 90
+
+    def __post_init__(self) -> None:
+        if self.loop_response not in LOOP_RESPONSES:
+            raise ValueError(f"loop_response must be one of {LOOP_RESPONSES}, got {self.loop_response!r}")
+        k = self.loop_response_len
+        if isinstance(k, bool) or not isinstance(k, int) or k < 2:
+            raise ValueError(f"loop_response_len must be an int >= 2, got {k!r}")
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-friendly dict of every parameter."""

@@ -196,7 +196,7 @@ def _learner(spec: TrialSpec, config: SimConfig, lconfig: LearnerConfig):
         lconfig = dataclasses.replace(lconfig, init=spec.init[1], init_scale=tuple(spec.init[2]))
     if spec.lag is not None:
         lconfig = dataclasses.replace(lconfig, lag=spec.lag)
-    return make_learner(config.n_predictors, spec.eta, spec.net_seed, lconfig)
+    return make_learner(config.n_predictors, spec.eta, spec.net_seed, lconfig, sim_config=config)
 
 
 def _run_job(job: tuple[list[TrialSpec], SimConfig, LearnerConfig]) -> list[TrialRecord]:
@@ -288,7 +288,8 @@ def _warm_up(config: SimConfig, lconfig: LearnerConfig) -> None:
     from rtcldl.sim.world import World
 
     world = World(config, track=Track.straight(200.0))
-    run_trial(world, make_learner(config.n_predictors, 1e-3, 0, lconfig), 3, record_every=1)
+    run_trial(world, make_learner(config.n_predictors, 1e-3, 0, lconfig, sim_config=config), 3,
+              record_every=1)
 
 
 def _worker_init() -> None:

@@ -18,6 +18,7 @@ diverged; such trials are flagged, never dropped.
 from __future__ import annotations
 
 import csv
+import functools
 import math
 import os
 import time
@@ -37,15 +38,25 @@ MODES = ("reflex", "learn", "pid")
 
 
 def make_learner(n_predictors: int, learning_rate: float, seed: int,
-                 learner_config: LearnerConfig | None = None, error_filter: Any = None) -> Any:
+                 learner_config: LearnerConfig | None = None, error_filter: Any = None,
+                 loop_response: Any = None, sim_config: SimConfig | None = None) -> Any:
     """A fresh :class:`rtcldl.ClosedLoopLearner` (filter bank + network) for the robot.
 
     ``error_filter`` is passed to the learner (e.g. a model of T_R from
     ``rtcldl.zspace.design_error_filter``); None is the paper's ``T_R = 1``.
+    ``loop_response`` (an array ``h[k] = dE_t/dA_P(t-k)``, e.g. from
+    :func:`rtcldl.sim.loopresponse.measured_loop_response`) makes the learner
+    follow the gradient of ``1/2 sum E^2`` (``adjoint="incremental"``);
+    ``learner_config.loop_response == "measured"`` measures it in the world of
+    ``sim_config`` (required then).
     """
     import rtcldl
 
     lc = learner_config or LearnerConfig()
+    if lc.loop_response == "measured" and loop_response is None:
+        if not isinstance(sim_config, SimConfig):
+            raise ValueError("loop_response='measured' needs sim_config (the world to measure)")
+        loop_response = _measured(sim_config, lc.loop_response_len)
     if isinstance(learning_rate, bool) or not isinstance(learning_rate, (int, float)) \
             or not math.isfinite(learning_rate) or learning_rate < 0:
         raise ValueError(f"learning_rate must be a finite number >= 0, got {learning_rate!r}")
@@ -63,13 +74,26 @@ def make_learner(n_predictors: int, learning_rate: float, seed: int,
         net.set_weights([np.zeros_like(w) if z else w for w, z in zip(net.weights, zero)],
                         as_initial=True)
     if lc.lag >= 2:  # pairs E_t with an older forward pass (see rtcldl.sim.pairing)
-        if error_filter is not None:
-            raise ValueError("an error_filter needs lag 0 or 1")
+        if error_filter is not None or loop_response is not None:
+            raise ValueError("an error_filter or loop_response needs lag 0 or 1")
         from rtcldl.sim.pairing import DelayedPairing
 
         return DelayedPairing(bank, net, lc.lag)
+    if loop_response is not None:
+        return rtcldl.ClosedLoopLearner(bank, net, output_weights=None, lag=lc.lag,
+                                        loop_response=loop_response, adjoint="incremental")
     return rtcldl.ClosedLoopLearner(bank, net, output_weights=None, error_filter=error_filter,
                                     lag=lc.lag)
+
+
+@functools.lru_cache(maxsize=8)
+def _measured(config: SimConfig, n: int) -> np.ndarray:
+    # SimConfig is frozen (hashable): one measurement per world and K
+    from rtcldl.sim.loopresponse import measured_loop_response
+
+    h = measured_loop_response(config, n)
+    h.setflags(write=False)
+    return h
 
 
 @dataclass
@@ -300,7 +324,8 @@ def trial(track: TrackLike = "wavy", mode: str = "learn", learning_rate: float =
     world = World(config, track=track, engine=engine, seed=seed)
     learner = None
     if mode == "learn":
-        learner = make_learner(world.config.n_predictors, learning_rate, seed, learner_config)
+        learner = make_learner(world.config.n_predictors, learning_rate, seed, learner_config,
+                               sim_config=world.config)
     pid = PID(kp, ki, kd, dt=world.config.dt) if mode == "pid" else None
     res = run_trial(world, learner, steps, record_every=record_every, mode=mode, controller=pid)
     if mode != "learn":
