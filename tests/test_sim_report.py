@@ -136,3 +136,18 @@ def test_write_results(study, tmp_path):
     assert d["preset"] == "paper" and len(d["claims"]) == len(CLAIMS)
     assert all("tail_ratio" in t for t in d["trials"])
     assert dataclasses.asdict(study.plan)["name"] == d["plan"]["name"]
+
+
+def test_gradient_arm_on_every_track(study):
+    # one gradient-following trial per world of every built-in track, beside its reflex
+    grad = select(study.records, exp="gradient")
+    assert {r.shape for r in grad} == set(TINY.tracks)
+    assert len(grad) == len(TINY.tracks) * TINY.repeats
+    assert all(r.loop_response == "measured" and r.reflex_mean_abs > 0 for r in grad)
+    s = summarise(study)["gradient"]
+    assert set(s) == {f"{t} (measured)" for t in TINY.tracks}
+    assert all(v["n"] == TINY.repeats for v in s.values())
+    lost = summarise(_lose(study, exp="gradient", shape="oval", world_seed=1))["gradient"]["oval (measured)"]
+    assert lost["lost"] == 1 and math.isinf(lost["tail_ratio"]["max"])
+    text = render(study, evaluate(study), summarise(study), [], 1.0)
+    assert "gradient-following learner on every built-in track" in text

@@ -256,7 +256,7 @@ def weights_reference(study: Study) -> ClaimResult:
 
 
 def no_lost(study: Study) -> ClaimResult:
-    base = [r for r in study.records if r.exp not in ("inits", "grid", "lag")]
+    base = [r for r in study.records if r.exp not in ("inits", "grid", "lag", "gradient")]
     lost = [r for r in base if r.failed]
     by = {}
     for r in lost:
@@ -264,7 +264,7 @@ def no_lost(study: Study) -> ClaimResult:
     return ClaimResult(
         name="No trial loses the line or diverges", measured=float(len(lost)), tolerance=0.0,
         passed=not lost, equation="no lost or diverged trial among all trials but the learner "
-                                  "arms (inits, lag) and the PID grid", key="no-lost",
+                                  "arms (inits, lag, gradient) and the PID grid", key="no-lost",
         paper="(issue requirement)",
         detail=f"{len(lost)} of {len(base)} trials lost the line or diverged" + (f" ({by})" if by else ""))
 

@@ -34,7 +34,7 @@ class TrialSpec:
     """One trial of the study.
 
     ``exp`` names the experiment (``"tracks"``, ``"sweep"``, ``"seeds"``, ``"inits"``,
-    ``"grid"``, ``"transfer"``); ``mode`` is ``"reflex"``, ``"pid"``, ``"learn"`` or
+    ``"grid"``, ``"transfer"``, ``"lag"``, ``"gradient"``); ``mode`` is ``"reflex"``, ``"pid"``, ``"learn"`` or
     ``"frozen"`` (trained on ``train_track``, then run with learning off).  ``shape`` is
     the track family (a built-in name, or ``"random"``); ``variant`` is None for the
     built-in track itself, else the seed of :meth:`Track.variant` / :meth:`Track.random`;
@@ -55,6 +55,7 @@ class TrialSpec:
     train_steps: int = 0
     init: Optional[tuple[str, str, tuple[float, ...]]] = None
     lag: Optional[int] = None
+    loop_response: Optional[str] = None
     keep: tuple[str, ...] = ()
 
     @property

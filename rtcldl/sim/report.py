@@ -44,7 +44,8 @@ def _lost(rs) -> int:
 
 def summarise(study: Study) -> dict[str, Any]:
     """The numbers behind the tables (JSON-friendly once through :func:`to_jsonable`)."""
-    out: dict[str, Any] = {"tracks": {}, "sweep": {}, "transfer": {}, "inits": {}, "pid_grid": {}}
+    out: dict[str, Any] = {"tracks": {}, "sweep": {}, "transfer": {}, "inits": {}, "pid_grid": {},
+                          "gradient": {}}
     for t in study.plan.tracks:
         rf, pd, ln = (main_trials(study, t, m) for m in ("reflex", "pid", "learn"))
         out["tracks"][t] = {
@@ -97,6 +98,10 @@ def summarise(study: Study) -> dict[str, Any]:
     arms += [(v[0], select(study.records, exp="inits", init=v)) for v in study.plan.init_variants]
     arms += [(f"default init, E_t paired with the pass of t - {k} (rtcldl.sim.pairing)",
               select(study.records, exp="lag", lag=k)) for k in study.plan.lag_arms]
+    # the gradient arm runs on every built-in track: its row is the main track's
+    arms += [(f"default init, gradient of E^2 through the loop response ({g})",
+              select(study.records, exp="gradient", loop_response=g, shape=main))
+             for g in getattr(study.plan, "gradient_arms", ())]
     for label, ts in arms:
         wd = [r.wd_final for r in ts if r.wd_final is not None and not r.failed]
         pid = {r.world_key: r for r in main_trials(study, main, "pid")}
@@ -106,6 +111,16 @@ def summarise(study: Study) -> dict[str, Any]:
                                         for r in ts if r.world_key in pid),
             "n_success": sum(r.success_step is not None for r in ts), "n": len(ts), "lost": _lost(ts),
             "wd_final": np.median(np.array(wd), axis=0).tolist() if wd else []}
+    for g in getattr(study.plan, "gradient_arms", ()):
+        for t in study.plan.tracks:
+            ts = select(study.records, exp="gradient", loop_response=g, shape=t)
+            pid = {r.world_key: r for r in main_trials(study, t, "pid")}
+            out["gradient"][f"{t} ({g})"] = {
+                "n": len(ts), "lost": _lost(ts),
+                "tail_rms": quantiles(math.inf if r.failed else r.tail_rms for r in ts),
+                "tail_ratio": quantiles(r.tail_ratio for r in ts),
+                "tail_ratio_pid": quantiles(math.inf if r.failed else r.tail_rms / pid[r.world_key].tail_rms
+                                            for r in ts if r.world_key in pid)}
     return out
 
 
@@ -208,6 +223,18 @@ def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list
         lines.append(f"| {_cell(k)} | {_q(v['tail_ratio'])} | {_q(v['tail_ratio_pid'])} | "
                      f"{v['n_success']}/{v['n']} | {v['lost']} | "
                      + ", ".join(fmt(x) for x in v["wd_final"]) + " |")
+    if summary.get("gradient"):
+        lines += ["", f"## The gradient-following learner on every built-in track (eta = {MAIN_ETA:g})", "",
+                  "`ClosedLoopLearner(loop_response=h, adjoint=\"incremental\")`: the gradient of "
+                  "1/2 sum E^2 through the reflex loop, `h` its impulse response (`measured`: of E to an "
+                  "A_P pulse in this world, `rtcldl.sim.loopresponse`), on the same worlds as the "
+                  "main table.", "",
+                  "| track (h) | tail RMS | tail ratio to the reflex [q25, q75], worst | to the best PID "
+                  "[q25, q75], worst | lost |", "|---|---|---|---|---|"]
+        for k, v in summary["gradient"].items():
+            lines.append(f"| {k} | {fmt(v['tail_rms']['median'])} | {_q(v['tail_ratio'])}, worst "
+                         f"{fmt(v['tail_ratio']['max'])} | {_q(v['tail_ratio_pid'])}, worst "
+                         f"{fmt(v['tail_ratio_pid']['max'])} | {v['lost']}/{v['n']} |")
     lines += ["", "## Figures", ""] + [f"- `{os.path.basename(f)}`" for f in figures] + [""]
     return "\n".join(lines)
 

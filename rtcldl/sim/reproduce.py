@@ -14,6 +14,8 @@ Experiments (every trial a fresh robot, filter bank and network):
 ``inits``     other initialisations (the reference library's among them) on the main track,
 ``lag``       learning that pairs E_t with the forward pass of t - k (``lag_arms``), on the
               main track's worlds: for a plant with actuation delay (:mod:`rtcldl.sim.pairing`),
+``gradient``  the gradient-following learner (``LearnerConfig.loop_response``, e.g. the loop's
+              impulse response measured in the world) on every built-in track's worlds,
 ``transfer``  learn on the main track (the built-in one), freeze, then run on the other
               built-in tracks and on ``n_random`` seeded random tracks never trained on,
               beside the reflex and the main track's best PID there.
@@ -72,6 +74,7 @@ class Plan:
     n_random: int = 10
     transfer_steps: int = 4000
     lag_arms: tuple[int, ...] = (3,)
+    gradient_arms: tuple[str, ...] = ("measured",)
     record_every: int = 25
     name: str = "full"
 
@@ -86,7 +89,7 @@ def quick_plan() -> Plan:
     return Plan(steps=3000, repeats=3, seed_repeats=2, init_variants=INIT_VARIANTS[:1],
                 pid_grid=((0.75, 1.0, 1.5), (0.0, 10.0, 20.0), (0.0, 0.04, 0.07)),
                 grid_steps=2000, transfer_repeats=1, n_random=10, transfer_steps=1500,
-                lag_arms=(), name="quick")
+                lag_arms=(), gradient_arms=(), name="quick")
 
 
 def follow_distance(config: SimConfig) -> float:
@@ -145,6 +148,8 @@ def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]]) -> l
                                   keep=("wd",), **w) for v in plan.init_variants]
                 job += [TrialSpec(exp="lag", mode="learn", eta=MAIN_ETA, net_seed=r, lag=k, steps=s, **w)
                         for k in plan.lag_arms]
+            job += [TrialSpec(exp="gradient", mode="learn", eta=MAIN_ETA, net_seed=r, loop_response=g,
+                              steps=s, **w) for g in plan.gradient_arms]
             jobs.append(job)
     tests = [(t, None) for t in plan.tracks if t != plan.track] + [("random", k) for k in range(plan.n_random)]
     for r in range(plan.transfer_repeats):
@@ -196,6 +201,8 @@ def _learner(spec: TrialSpec, config: SimConfig, lconfig: LearnerConfig):
         lconfig = dataclasses.replace(lconfig, init=spec.init[1], init_scale=tuple(spec.init[2]))
     if spec.lag is not None:
         lconfig = dataclasses.replace(lconfig, lag=spec.lag)
+    if spec.loop_response is not None:
+        lconfig = dataclasses.replace(lconfig, loop_response=spec.loop_response)
     return make_learner(config.n_predictors, spec.eta, spec.net_seed, lconfig, sim_config=config)
 
 
