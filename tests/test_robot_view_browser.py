@@ -29,13 +29,24 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-
          "--hide-scrollbars", f"--window-size={WINDOW}"]
 
 
-def chromium(url, *args):
-    """One headless Chromium run on a fresh profile; its stdout."""
-    with tempfile.TemporaryDirectory(prefix="rtcldl-chromium-") as profile:
-        r = subprocess.run([BROWSER, *FLAGS, f"--user-data-dir={profile}", *args, url],
-                           capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr[-2000:]
-    return r.stdout
+def chromium(url, *args, attempts=3):
+    """One headless Chromium run on a fresh profile; its stdout.
+
+    Headless Chromium with ``--virtual-time-budget`` occasionally never exits (seen once in a CI
+    run on a loaded machine, not reproducible): such a hung browser is killed and the run repeated
+    on a new profile, up to ``attempts`` times.  What the page shows is asserted by the callers.
+    """
+    for attempt in range(attempts):
+        with tempfile.TemporaryDirectory(prefix="rtcldl-chromium-") as profile:
+            try:
+                r = subprocess.run([BROWSER, *FLAGS, f"--user-data-dir={profile}", *args, url],
+                                   capture_output=True, text=True, timeout=90)
+            except subprocess.TimeoutExpired:
+                if attempt == attempts - 1:
+                    raise
+                continue
+        assert r.returncode == 0, r.stderr[-2000:]
+        return r.stdout
 
 
 def _dom_values(dom):
