@@ -161,68 +161,63 @@ class _Handler(BaseHTTPRequestHandler):
         srv.stops += 1
         self._json(202, {"stopping": True})
 
-    def _events(self) -> None:
+    def _stream(self, content_type: str, pump) -> None:
+        """Serve one live stream: a slot among ``max_streams`` (else 503), the headers, then
+        ``pump(srv)`` until the server closes; a client that goes away is counted, not raised."""
         srv = self.server
         if not srv.streams.acquire(blocking=False):
             self._send(503, b"too many live clients\n", extra={"Retry-After": "5"})
             return
         try:
             self.send_response(200)
-            self.send_header("Content-Type", "text/event-stream")
+            self.send_header("Content-Type", content_type)
             self.send_header("Cache-Control", "no-store")
             self.send_header("X-Content-Type-Options", "nosniff")
             self.end_headers()
             self.close_connection = True  # the stream ends the connection
-            cursor: Any = None
-            hub = srv.hub
-            seen = -1
-            while not srv.closing:
-                with hub.cond:
-                    if hub.version == seen:
-                        hub.cond.wait(timeout=1.0)
-                    changed = hub.version != seen
-                    seen = hub.version
-                if changed:
-                    body, cursor = srv.event(cursor)
-                    self.wfile.write(b"data: " + body + b"\n\n")
-                else:
-                    self.wfile.write(b": keep-alive\n\n")
-                self.wfile.flush()
+            pump(srv)
         except (OSError, ValueError):  # the client went away (reset, broken pipe, timeout)
             srv.vanished += 1
         finally:
             srv.streams.release()
 
+    def _events(self) -> None:
+        self._stream("text/event-stream", self._pump_events)
+
+    def _pump_events(self, srv) -> None:
+        cursor: Any = None
+        hub = srv.hub
+        seen = -1
+        while not srv.closing:
+            with hub.cond:
+                if hub.version == seen:
+                    hub.cond.wait(timeout=1.0)
+                changed = hub.version != seen
+                seen = hub.version
+            if changed:
+                body, cursor = srv.event(cursor)
+                self.wfile.write(b"data: " + body + b"\n\n")
+            else:
+                self.wfile.write(b": keep-alive\n\n")
+            self.wfile.flush()
 
     def _mjpeg(self) -> None:
         """Each new frame as one part of a ``multipart/x-mixed-replace`` stream (no request per
         frame); a client that takes a frame slowly gets the newest one when it is ready."""
-        srv = self.server
-        if not srv.streams.acquire(blocking=False):
-            self._send(503, b"too many live clients\n", extra={"Retry-After": "5"})
-            return
-        try:
-            self.send_response(200)
-            self.send_header("Content-Type", "multipart/x-mixed-replace; boundary=frame")
-            self.send_header("Cache-Control", "no-store")
-            self.send_header("X-Content-Type-Options", "nosniff")
-            self.end_headers()
-            self.close_connection = True
-            hub, sent = srv.hub, -1
-            while not srv.closing:
-                with hub.cond:
-                    if hub.jpeg_seq == sent or hub.jpeg is None:
-                        hub.cond.wait(timeout=1.0)
-                    jpeg, seq = hub.jpeg, hub.jpeg_seq
-                if jpeg is None or seq == sent:
-                    continue
-                sent = seq
-                self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: %d"
-                                 b"\r\n\r\n" % len(jpeg) + jpeg + b"\r\n")
-        except (OSError, ValueError):
-            srv.vanished += 1
-        finally:
-            srv.streams.release()
+        self._stream("multipart/x-mixed-replace; boundary=frame", self._pump_frames)
+
+    def _pump_frames(self, srv) -> None:
+        hub, sent = srv.hub, -1
+        while not srv.closing:
+            with hub.cond:
+                if hub.jpeg_seq == sent or hub.jpeg is None:
+                    hub.cond.wait(timeout=1.0)
+                jpeg, seq = hub.jpeg, hub.jpeg_seq
+            if jpeg is None or seq == sent:
+                continue
+            sent = seq
+            self.wfile.write(b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: %d"
+                             b"\r\n\r\n" % len(jpeg) + jpeg + b"\r\n")
 
 
 class _Server(ThreadingHTTPServer):
