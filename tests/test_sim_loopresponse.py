@@ -81,3 +81,42 @@ def test_cli_flag(capsys):
     d = json.loads(capsys.readouterr().out)
     assert d["loop_response"] == "measured" and not d["lost_line"]
     assert d["tail_rms_error"] < d["reflex_tail_rms_error"]
+
+
+def test_pid_controller_1_0_0_is_the_reflex_bit_for_bit():
+    from rtcldl.sim.controllers import PID
+
+    a = measured_loop_response(PAPER, 40, normalise="none")
+    b = measured_loop_response(PAPER, 40, normalise="none", controller=PID(1.0, 0.0, 0.0, dt=PAPER.dt))
+    np.testing.assert_array_equal(a, b)
+
+
+def test_integral_action_rejects_a_constant_action_and_l1_normalises():
+    # with ki > 0 a step of A_P is integrated away: the DC gain is ~0 (the "dc"
+    # normalisation is meaningless there), so "l1" scales by sum |h|
+    from rtcldl.sim.controllers import PID
+
+    pid = PID(0.75, 10.0, 0.07, dt=PAPER.dt)
+    h = measured_loop_response(PAPER, 150, normalise="none", controller=pid)
+    assert abs(np.sum(h)) < 1e-3 * np.sum(np.abs(h))
+    hl = measured_loop_response(PAPER, 150, normalise="l1", controller=pid)
+    assert np.sum(np.abs(hl)) == pytest.approx(1.0, rel=1e-12)
+    np.testing.assert_allclose(hl, h / np.sum(np.abs(h)), rtol=1e-12)
+    assert pid.integral == 0.0  # left reset
+    with pytest.raises(TypeError, match="controller"):
+        measured_loop_response(PAPER, 20, controller=(1.0, 0.0, 0.0))
+
+
+def test_gradient_learner_on_top_of_a_pid_reflex_beats_the_pid_alone():
+    # reduced run (twisty, 3000 steps, seed 0) with the best PID of the paper preset's
+    # grid: learning through the PID loop's own response cuts the PID's tail RMS
+    # (measured 0.875x; over 8000 steps, seeds 0-2: 0.80-0.86x on twisty)
+    from rtcldl.sim.controllers import PID
+
+    pid = PID(0.75, 10.0, 0.07, dt=PAPER.dt)
+    h = measured_loop_response(PAPER, 150, normalise="l1", controller=pid)
+    alone = run_trial(World(PAPER, track="twisty", seed=0), None, 3000, controller=pid)
+    learner = make_learner(PAPER.n_predictors, 0.1, 0, LearnerConfig(), sim_config=PAPER, loop_response=h)
+    both = run_trial(World(PAPER, track="twisty", seed=0), learner, 3000, controller=pid)
+    assert not alone.lost_line and not both.lost_line and not both.diverged
+    assert both.tail_rms_error < 0.93 * alone.tail_rms_error
