@@ -142,10 +142,30 @@ def test_gradient_arm_on_every_track(study):
     # one gradient-following trial per world of every built-in track, beside its reflex
     grad = select(study.records, exp="gradient")
     assert {r.shape for r in grad} == set(TINY.tracks)
-    assert len(grad) == len(TINY.tracks) * TINY.repeats
-    assert all(r.loop_response == "measured" and r.reflex_mean_abs > 0 for r in grad)
+    assert len(grad) == len(TINY.tracks) * TINY.repeats * 2
+    assert all(r.reflex_mean_abs > 0 for r in grad)
+    # the "measured" arm learns on the P reflex, "measured-pid" on top of the track's best PID
+    assert all(r.pid is None for r in grad if r.loop_response == "measured")
+    on_pid = [r for r in grad if r.loop_response == "measured-pid"]
+    assert len(on_pid) == len(TINY.tracks) * TINY.repeats
+    assert all(r.pid == study.pid_gains[r.shape] for r in on_pid)
+    # the record is that learner on that PID loop: recomputed through the public API
+    from rtcldl.sim.controllers import PID
+    from rtcldl.sim.learner_config import LearnerConfig
+    from rtcldl.sim.loopresponse import measured_loop_response
+    from rtcldl.sim.reproduce import PID_ARM_RESPONSE_LEN
+    from rtcldl.sim.trial import make_learner, run_trial
+    from rtcldl.sim.world import World
+
+    r0 = next(r for r in on_pid if r.shape == "oval" and r.variant is None)
+    cfg = study.config
+    pid = PID(*r0.pid, dt=cfg.dt)
+    h = measured_loop_response(cfg, PID_ARM_RESPONSE_LEN, normalise="l1", controller=pid)
+    learner = make_learner(cfg.n_predictors, r0.eta, r0.net_seed, LearnerConfig(), loop_response=h)
+    direct = run_trial(World(cfg, track="oval", seed=r0.world_seed), learner, r0.steps, controller=pid)
+    assert direct.tail_rms_error == r0.tail_rms
     s = summarise(study)["gradient"]
-    assert set(s) == {f"{t} (measured)" for t in TINY.tracks}
+    assert set(s) == {f"{t} ({g})" for t in TINY.tracks for g in ("measured", "measured-pid")}
     assert all(v["n"] == TINY.repeats for v in s.values())
     lost = summarise(_lose(study, exp="gradient", shape="oval", world_seed=1))["gradient"]["oval (measured)"]
     assert lost["lost"] == 1 and math.isinf(lost["tail_ratio"]["max"])

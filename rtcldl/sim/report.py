@@ -229,7 +229,9 @@ def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list
                   "`ClosedLoopLearner(loop_response=h, adjoint=\"incremental\")`: the gradient of "
                   "1/2 sum E^2 through the reflex loop, `h` its impulse response (`measured`: of E to an "
                   "A_P pulse in this world, `rtcldl.sim.loopresponse`), on the same worlds as the "
-                  "main table.", "",
+                  "main table. `measured-pid`: the same learner on top of the track's best PID "
+                  "reflex instead of the P reflex, `h` measured in that loop (l1-normalised); its "
+                  "ratio to the best PID is that PID with learning over the PID alone.", "",
                   "| track (h) | tail RMS | tail ratio to the reflex [q25, q75], worst | to the best PID "
                   "[q25, q75], worst | lost |", "|---|---|---|---|---|"]
         for k, v in summary["gradient"].items():

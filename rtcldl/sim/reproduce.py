@@ -15,7 +15,11 @@ Experiments (every trial a fresh robot, filter bank and network):
 ``lag``       learning that pairs E_t with the forward pass of t - k (``lag_arms``), on the
               main track's worlds: for a plant with actuation delay (:mod:`rtcldl.sim.pairing`),
 ``gradient``  the gradient-following learner (``LearnerConfig.loop_response``, e.g. the loop's
-              impulse response measured in the world) on every built-in track's worlds,
+              impulse response measured in the world) on every built-in track's worlds; the
+              arm ``"measured-pid"`` learns on top of the track's best PID reflex, through
+              that loop's measured response (``controller=`` of
+              :func:`~rtcldl.sim.loopresponse.measured_loop_response`, l1-normalised: integral
+              action makes its DC gain 0),
 ``transfer``  learn on the main track (the built-in one), freeze, then run on the other
               built-in tracks and on ``n_random`` seeded random tracks never trained on,
               beside the reflex and the main track's best PID there.
@@ -73,7 +77,7 @@ class Plan:
     n_random: int = 10
     transfer_steps: int = 4000
     lag_arms: tuple[int, ...] = (3,)
-    gradient_arms: tuple[str, ...] = ("measured",)
+    gradient_arms: tuple[str, ...] = ("measured", "measured-pid")
     record_every: int = 25
     name: str = "full"
 
@@ -148,7 +152,8 @@ def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]]) -> l
                 job += [TrialSpec(exp="lag", mode="learn", eta=MAIN_ETA, net_seed=r, lag=k, steps=s, **w)
                         for k in plan.lag_arms]
             job += [TrialSpec(exp="gradient", mode="learn", eta=MAIN_ETA, net_seed=r, loop_response=g,
-                              steps=s, **w) for g in plan.gradient_arms]
+                              pid=pid_gains[shape] if g == PID_ARM else None, steps=s, **w)
+                    for g in plan.gradient_arms]
             jobs.append(job)
     tests = [(t, None) for t in plan.tracks if t != plan.track] + [("random", k) for k in range(plan.n_random)]
     for r in range(plan.transfer_repeats):
@@ -161,6 +166,12 @@ def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]]) -> l
                                    train_track=plan.track, train_steps=s, steps=plan.transfer_steps, **w)])
     return jobs
 
+
+#: The gradient arm that learns on top of the best PID reflex, and the length of that loop's
+#: measured response (the paper preset's best PIDs ring for 80-400 ticks; beyond 150 samples
+#: a longer ``h`` cost 3x the time and changed wavy's tail RMS by < 1 %).
+PID_ARM = "measured-pid"
+PID_ARM_RESPONSE_LEN = 150
 
 _CACHE: dict = {}
 
@@ -200,6 +211,16 @@ def _learner(spec: TrialSpec, config: SimConfig, lconfig: LearnerConfig):
         lconfig = dataclasses.replace(lconfig, init=spec.init[1], init_scale=tuple(spec.init[2]))
     if spec.lag is not None:
         lconfig = dataclasses.replace(lconfig, lag=spec.lag)
+    if spec.loop_response == PID_ARM:
+        from rtcldl.sim.controllers import PID
+        from rtcldl.sim.loopresponse import measured_loop_response
+
+        key = ("h", config, spec.pid)
+        if key not in _CACHE:
+            _CACHE[key] = measured_loop_response(config, PID_ARM_RESPONSE_LEN, normalise="l1",
+                                                 controller=PID(*spec.pid, dt=config.dt))
+        return make_learner(config.n_predictors, spec.eta, spec.net_seed, lconfig, sim_config=config,
+                            loop_response=_CACHE[key])
     if spec.loop_response is not None:
         lconfig = dataclasses.replace(lconfig, loop_response=spec.loop_response)
     return make_learner(config.n_predictors, spec.eta, spec.net_seed, lconfig, sim_config=config)
@@ -220,6 +241,8 @@ def _run_job(job: tuple[list[TrialSpec], SimConfig, LearnerConfig]) -> list[Tria
         train_tail, train_lost = None, False
         if spec.mode == "learn":
             learner = _learner(spec, config, lconfig)
+            if spec.pid is not None:  # learning on top of a PID reflex
+                pid = PID(*spec.pid, dt=config.dt)
         elif spec.mode == "pid":
             pid = PID(*spec.pid, dt=config.dt)
         elif spec.mode == "frozen":
