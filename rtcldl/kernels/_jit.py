@@ -48,8 +48,15 @@ def _intrinsics(value: str | None) -> frozenset[str]:
 INTRINSICS: frozenset[str] = _intrinsics(os.environ.get("RTCLDL_SIMD"))
 
 
-def kernel(fn=None, *, inline: bool = False):
+def kernel(fn=None, *, inline: bool = False, strict: bool = False):
     """Compile ``fn`` as an rtcldl kernel: nopython, cached, shared flags.
+
+    ``strict=True`` compiles ``fn`` with no fastmath flag at all (IEEE arithmetic,
+    as Python's floats): for code that must equal a Python or C twin bit for bit,
+    such as the episode engine's plant (``rtcldl.sim._episode_kernel``), where a
+    contracted multiply-add or a reassociated quotient changes the last bit and
+    a closed loop on the edge of stability turns that into a different trial.
+    The kernels it calls keep their own flags.
 
     ``inline=True`` inlines the kernel into its callers at numba's IR level
     (``inline="always"``).  It is for small branchy helpers: LLVM did not
@@ -63,7 +70,7 @@ def kernel(fn=None, *, inline: bool = False):
     # error_model="numpy": x/0 gives inf/NaN instead of raising.  Python's model
     # puts a zero test before every division, and that branch alone kept the
     # tanh loop from vectorising (measured 7 ns -> see activations.py).
-    opts = dict(cache=True, fastmath=set(FASTMATH), error_model="numpy",
+    opts = dict(cache=True, fastmath=False if strict else set(FASTMATH), error_model="numpy",
                 inline="always" if inline else "never")
     if fn is None:
         return lambda f: njit(**opts)(f)

@@ -1,0 +1,234 @@
+"""The whole kinematic line-follower loop in one njit function (``engine="njit"``).
+
+:func:`episode_run` runs, per step ``t``, exactly what :func:`rtcldl.sim.trial.run_trial`
+does with a kinematic :class:`~rtcldl.sim.world.World`:
+
+1. ``E_t`` and ``P_t`` are in the sensor buffer (read at the current pose);
+2. learner tick (``rtcldl.kernels.learner_tick`` on the learner's own state and layout:
+   lag 0/1, error filter, divergence status, all as ``ClosedLoopLearner.step``);
+3. reflex ``r_t = E_t`` or the PID of :mod:`rtcldl.sim.controllers`;
+   ``u = alpha r_t + beta A_P(t)``, ``V_L = V0 - u``, ``V_R = V0 + u``;
+4. actuator (``World.step``): clip to the wheel-speed limit, the delay FIFO, the
+   first-order motor lag;
+5. plant: pymunk's step of a kinematic body given the velocity of the unicycle's chord
+   (``p += v dt``, ``angle += omega dt``: ``cpBodyUpdatePosition``; a kinematic body skips
+   the velocity integration), the chord computed as ``KinematicDrive.drive`` does;
+6. sensors (:func:`rtcldl.sim._kernels.sense`, the World's own kernel) with a pre-drawn
+   noise row, and the line-lost counter.
+
+Everything the loop carries between calls lives in ``st`` (the fields ``ST_*``), so a
+long episode runs in chunks (the noise of one chunk at a time).  The parameters are the
+fields ``PAR_*`` of ``par``.  Both are declared once, in :data:`STATE_FIELDS` and
+:data:`PARAM_FIELDS`; the FIFO of ``2 * delay`` speeds follows the named state fields.
+"""
+from __future__ import annotations
+
+import math
+
+from rtcldl.kernels import layer_views, learner_parts, learner_tick
+from rtcldl.kernels._jit import kernel  # the package's one decorator (and its flags)
+from rtcldl.sim._kernels import OUT_DARKEST, OUT_E, OUT_READINGS, sense
+
+#: Carried loop state: pose, wheel speeds, line-lost counter, PID memory, FIFO head,
+#: weight-distance records written so far; then the FIFO ``(delay, 2)`` of commands.
+STATE_FIELDS = ("x", "y", "theta", "wheel_left", "wheel_right", "steps_without_line",
+                "pid_integral", "pid_prev", "pid_has_prev", "fifo_head", "n_wd")
+#: Parameters of one episode (copied from SimConfig, the PID and the trial's options).
+PARAM_FIELDS = ("dt", "v0", "alpha", "beta", "inv_wheel_base", "speed_limit", "lag_gain",
+                "line_threshold", "patience", "delay", "learn", "pid", "kp", "ki", "kd",
+                "pid_dt", "record_every", "n_layers")
+
+(ST_X, ST_Y, ST_THETA, ST_WL, ST_WR, ST_LINE, ST_PID_I, ST_PID_PREV, ST_PID_HAS, ST_HEAD,
+ ST_NWD) = range(len(STATE_FIELDS))
+ST_FIFO = len(STATE_FIELDS)
+(PAR_DT, PAR_V0, PAR_ALPHA, PAR_BETA, PAR_INVB, PAR_LIM, PAR_LAG, PAR_SEE, PAR_PATIENCE,
+ PAR_DELAY, PAR_LEARN, PAR_PID, PAR_KP, PAR_KI, PAR_KD, PAR_PID_DT, PAR_REC,
+ PAR_NL) = range(len(PARAM_FIELDS))
+
+#: Trace rows (``trace[TR_*, t]``).
+TR_E, TR_A, TR_X, TR_Y, TR_TH, TR_VL, TR_VR = range(7)
+N_TRACE = 7
+
+#: Why :func:`episode_run` returned.
+RUN_DONE, RUN_LOST, RUN_DIVERGED, RUN_NONFINITE = range(4)
+
+_DBL_MAX = 1.7976931348623157e308  # |x| <= DBL_MAX: a finiteness test the fastmath set keeps
+
+
+@kernel
+def weight_distance(lstate, llayout, n_layers, w0, w0_norm, out):
+    """``out[l] = ||W^l - W0^l|| / ||W0^l||`` (the absolute distance when ``||W0^l|| = 0``).
+
+    ``w0`` holds the initial weights of every layer, flat and in layer order (the layout
+    of ``Network.initial_weights``); ``w0_norm`` their Frobenius norms.
+    """
+    net_state, net_layout = learner_parts(lstate, llayout)[2:]
+    o = 0
+    for l in range(n_layers):
+        w = layer_views(net_state, net_layout, l)[0]
+        s = 0.0
+        for i in range(w.shape[0]):
+            for j in range(w.shape[1]):
+                d = w[i, j] - w0[o]
+                s += d * d
+                o += 1
+        dist = math.sqrt(s)
+        out[l] = dist / w0_norm[l] if w0_norm[l] > 0 else dist
+
+
+@kernel(strict=True)  # IEEE arithmetic, as pymunk's and Python's: bit for bit the same trial
+def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, llayout,
+                w0, w0_norm, trace, wd, wd_steps, t0, t1):
+    """Run steps ``t0 .. t1-1`` of an episode (see the module docstring).
+
+    Parameters
+    ----------
+    img, local, spar :
+        The World's sensor raster, sensor table and ``[x0, y0, px_per_cm]``
+        (arguments of :func:`rtcldl.sim._kernels.sense`).
+    noise : (rows, n_sensors) float64
+        Sensor noise; the reading after the move of step ``t`` adds row ``(t - t0) * noise_row``
+        (``noise_row`` 1, or 0 with a single row of zeros: no noise).
+    sensed : float64
+        The sensor buffer of ``sense``: holds ``E_t0`` and ``P_t0`` on entry, the last reading on return.
+    par, st : float64
+        Parameters (``PAR_*``) and carried state (``ST_*``, then the FIFO), updated in place.
+    lstate, llayout :
+        The learner's ``kernel_args`` (any arrays when ``par[PAR_LEARN] == 0``).
+    w0, w0_norm :
+        Initial weights (flat) and their norms per layer, for the weight distance.
+    trace : (N_TRACE, steps) float64
+        Written at columns ``t0 .. t_end-1``: E, A_P, x, y, heading, V_L, V_R.
+    wd : (k, n_layers) float64, wd_steps : (k,) int64
+        Weight distance records (every ``record_every`` steps, after that step's update).
+    t0, t1 : int
+        Steps to run.
+
+    Returns
+    -------
+    t_end : int
+        Steps recorded so far (``t1`` unless the episode ended).
+    why : int
+        ``RUN_DONE``, ``RUN_LOST`` (step ``t_end - 1`` lost the line), ``RUN_DIVERGED``
+        (the learner refused step ``t_end``; its status says why) or ``RUN_NONFINITE``
+        (non-finite wheel speeds at step ``t_end - 1``; the body did not move).
+    """
+    dt = par[PAR_DT]
+    v0 = par[PAR_V0]
+    alpha = par[PAR_ALPHA]
+    beta = par[PAR_BETA]
+    inv_b = par[PAR_INVB]
+    lim = par[PAR_LIM]
+    clip = lim <= _DBL_MAX
+    lag = par[PAR_LAG]
+    see = par[PAR_SEE]
+    patience = par[PAR_PATIENCE]
+    delay = int(par[PAR_DELAY])
+    learn = par[PAR_LEARN] != 0.0
+    pid = par[PAR_PID] != 0.0
+    kp = par[PAR_KP]
+    ki = par[PAR_KI]
+    kd = par[PAR_KD]
+    pid_dt = par[PAR_PID_DT]
+    rec = int(par[PAR_REC])
+    n_layers = int(par[PAR_NL])
+    n = local.shape[0]
+    p = sensed[OUT_READINGS + n:]  # the predictors: a view into the sensor buffer
+    x = st[ST_X]
+    y = st[ST_Y]
+    th = st[ST_THETA]
+    wl = st[ST_WL]
+    wr = st[ST_WR]
+    head = int(st[ST_HEAD])
+    k = int(st[ST_NWD])
+    for t in range(t0, t1):
+        e = sensed[OUT_E]
+        r = e
+        if pid:  # PID.step, term for term
+            st[ST_PID_I] += e * pid_dt
+            d = 0.0 if st[ST_PID_HAS] == 0.0 else (e - st[ST_PID_PREV]) / pid_dt
+            st[ST_PID_PREV] = e
+            st[ST_PID_HAS] = 1.0
+            r = kp * e + ki * st[ST_PID_I] + kd * d
+        if learn:
+            a = learner_tick(lstate, llayout, p, e)
+            if not abs(a) <= _DBL_MAX:
+                _save(st, x, y, th, wl, wr, head, k)
+                return t, RUN_DIVERGED
+            u = alpha * r + beta * a
+            if t % rec == rec - 1:
+                weight_distance(lstate, llayout, n_layers, w0, w0_norm, wd[k])
+                wd_steps[k] = t
+                k += 1
+        else:
+            a = 0.0
+            u = alpha * r
+        vl = v0 - u
+        vr = v0 + u
+        trace[TR_E, t] = e
+        trace[TR_A, t] = a
+        trace[TR_X, t] = x
+        trace[TR_Y, t] = y
+        trace[TR_TH, t] = th
+        trace[TR_VL, t] = vl
+        trace[TR_VR, t] = vr
+        # the actuator (World.step)
+        if not (abs(vl) <= _DBL_MAX and abs(vr) <= _DBL_MAX):
+            _save(st, x, y, th, wl, wr, head, k)
+            return t + 1, RUN_NONFINITE
+        if clip:
+            vl = min(max(vl, -lim), lim)
+            vr = min(max(vr, -lim), lim)
+        if delay > 0:  # a ring of `delay` commands: out goes the oldest, in the newest
+            i = ST_FIFO + 2 * head
+            cl = st[i]
+            cr = st[i + 1]
+            st[i] = vl
+            st[i + 1] = vr
+            vl = cl
+            vr = cr
+            head += 1
+            if head == delay:
+                head = 0
+        if lag != 1.0:
+            vl = wl + lag * (vl - wl)
+            vr = wr + lag * (vr - wr)
+        wl = vl
+        wr = vr
+        # the plant (KinematicDrive.drive, then pymunk's position update)
+        v = 0.5 * (vl + vr)
+        omega = (vr - vl) * inv_b
+        wdt = omega * dt
+        if abs(wdt) < 1e-9:
+            mid = th + 0.5 * wdt
+            vx = v * math.cos(mid)
+            vy = v * math.sin(mid)
+        else:
+            rad = v / omega / dt
+            vx = rad * (math.sin(th + wdt) - math.sin(th))
+            vy = rad * (math.cos(th) - math.cos(th + wdt))
+        x = x + vx * dt
+        y = y + vy * dt
+        th = th + omega * dt
+        # the sensors and the line-lost counter (World._sense)
+        sense(img, local, spar, x, y, th, noise, (t - t0) * noise_row, sensed)
+        if sensed[OUT_DARKEST] > see:
+            st[ST_LINE] = 0.0
+        else:
+            st[ST_LINE] += 1.0
+            if st[ST_LINE] >= patience:
+                _save(st, x, y, th, wl, wr, head, k)
+                return t + 1, RUN_LOST
+    _save(st, x, y, th, wl, wr, head, k)
+    return t1, RUN_DONE
+
+
+@kernel(inline=True)
+def _save(st, x, y, th, wl, wr, head, k):
+    st[ST_X] = x
+    st[ST_Y] = y
+    st[ST_THETA] = th
+    st[ST_WL] = wl
+    st[ST_WR] = wr
+    st[ST_HEAD] = float(head)
+    st[ST_NWD] = float(k)

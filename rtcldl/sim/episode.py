@@ -1,0 +1,208 @@
+"""The whole-episode engine (``engine="njit"``): a trial in one compiled loop.
+
+:func:`run_episode` takes the same arguments as :func:`rtcldl.sim.trial.run_trial` and
+returns the same :class:`~rtcldl.sim.trial.TrialResult`, but runs the whole closed loop
+-- plant, actuator, sensors with their noise, line-lost counter, steering law, reflex or
+PID, the learner's tick and the weight-distance metric -- inside one njit function
+(:mod:`rtcldl.sim._episode_kernel`), which calls the learner's kernel
+(``rtcldl.kernels.learner_tick``) on the learner's own state arrays, as a user's own njit
+code would.
+
+It reproduces the kinematic pymunk world: the motion is the one pymunk integrates for the
+kinematic body (the velocity of the unicycle's chord, then ``p += v dt``,
+``angle += omega dt``), and the noise is the World's own stream (the remaining rows of its
+current block, then blocks of the same size drawn from a copy of its generator).  Same
+seed, same trajectory and error: tested against the pymunk world (agreement to rounding;
+the compiled loop may fuse a multiply-add where Chipmunk rounds twice).
+
+The :class:`~rtcldl.sim.world.World` describes the start (config, track raster, pose,
+wheels, actuator FIFO, line counter, noise stream) and is left untouched: the episode runs
+on copies, so a world can start many episodes.  The learner and the PID are advanced, as
+``run_trial`` advances them.  ``World(engine="njit")`` does not exist on purpose: the
+compiled engine replaces a whole trial, not one ``World.step``.
+
+Not supported (a ValueError names the option): the dynamic engine, a learner with a loop
+response (``LearnerConfig.loop_response``: the adjoint keeps its own history) and the
+delayed pairing (``LearnerConfig.lag >= 2``).  Error filters, ``lag`` 0 and 1, frozen
+learners (``learning = False``), the PID and both presets are supported.
+"""
+from __future__ import annotations
+
+import copy
+import time
+from typing import Any
+
+import numpy as np
+
+from rtcldl._checks import as_int
+from rtcldl.sim import _episode_kernel as K
+from rtcldl.sim.controllers import PID
+from rtcldl.sim.world import _NOISE_BLOCK, World
+
+__all__ = ["run_episode", "CHUNK"]
+
+#: Steps per kernel call: the noise of one chunk is drawn at a time (16 blocks: 2.4 MB).
+CHUNK = 16 * _NOISE_BLOCK
+
+
+class _Noise:
+    """The World's noise rows from its current position on, drawn as the World draws them."""
+
+    def __init__(self, world: World) -> None:
+        cfg = world.config
+        self.on = cfg.noise_std > 0
+        self.std = cfg.noise_std
+        self.gain = world._local[:, 2]
+        self.rng = copy.deepcopy(world._rng)  # the world's own generator stays where it is
+        self.left = world._noise[world._noise_row:] if world._noise_row < _NOISE_BLOCK else None
+        self.zero = np.zeros((1, world._local.shape[0]))
+
+    def take(self, m: int) -> np.ndarray:
+        """The next ``m`` rows (one row of zeros without noise)."""
+        if not self.on:
+            return self.zero
+        parts = []
+        have = 0
+        if self.left is not None:
+            parts.append(self.left[:m])
+            have = len(parts[0])
+            self.left = self.left[m:] if len(self.left) > m else None
+        if have < m:
+            nb = -(-(m - have) // _NOISE_BLOCK)
+            # one draw of nb blocks is the stream of nb draws of one block (same generator)
+            new = self.rng.normal(0.0, self.std, (nb * _NOISE_BLOCK, self.gain.shape[0]))
+            new *= self.gain
+            parts.append(new[:m - have])
+            if m - have < len(new):
+                self.left = new[m - have:]
+        return np.ascontiguousarray(parts[0] if len(parts) == 1 else np.concatenate(parts))
+
+
+def _learner_args(learner: Any) -> tuple[np.ndarray, np.ndarray, Any]:
+    import rtcldl
+
+    if isinstance(learner, rtcldl.ClosedLoopLearner):
+        if learner._adjoint is not None:
+            raise ValueError("engine 'njit' does not support a learner with a loop_response "
+                             "(LearnerConfig.loop_response); use engine 'kinematic'")
+        state, layout = learner.kernel_args
+        return state, layout, learner.network
+    from rtcldl.sim.pairing import DelayedPairing
+
+    if isinstance(learner, DelayedPairing):
+        raise ValueError(f"engine 'njit' does not support lag={learner.lag} (LearnerConfig.lag >= 2, "
+                         "the delayed pairing); use lag 0 or 1, or engine 'kinematic'")
+    raise TypeError(f"learner must be a ClosedLoopLearner or None, got {type(learner).__name__}")
+
+
+def _params(world: World, learn: bool, pid: PID | None, record_every: int, n_layers: int) -> np.ndarray:
+    c = world.config
+    par = np.zeros(len(K.PARAM_FIELDS))
+    par[K.PAR_DT], par[K.PAR_V0], par[K.PAR_ALPHA], par[K.PAR_BETA] = c.dt, c.v0, c.alpha, c.beta
+    par[K.PAR_INVB] = world._drive._inv_b  # the drive's own 1 / wheel_base
+    par[K.PAR_LIM] = c.wheel_speed_limit  # inf: no clip
+    par[K.PAR_LAG] = world._lag_gain
+    par[K.PAR_SEE] = world._see
+    par[K.PAR_PATIENCE] = c.lost_line_patience
+    par[K.PAR_DELAY] = world._delay
+    par[K.PAR_LEARN] = float(learn)
+    if pid is not None:
+        par[K.PAR_PID], par[K.PAR_KP], par[K.PAR_KI], par[K.PAR_KD] = 1.0, pid.kp, pid.ki, pid.kd
+        par[K.PAR_PID_DT] = pid.dt
+    par[K.PAR_REC] = record_every
+    par[K.PAR_NL] = n_layers
+    return par
+
+
+def _start_state(world: World) -> np.ndarray:
+    st = np.zeros(K.ST_FIFO + 2 * world._delay)
+    st[K.ST_X], st[K.ST_Y], st[K.ST_THETA] = world.pose
+    st[K.ST_WL], st[K.ST_WR] = world._wheels
+    st[K.ST_LINE] = world.steps_without_line
+    fifo = np.asarray(world._fifo, dtype=np.float64).reshape(-1)  # oldest first: head 0
+    st[K.ST_FIFO:] = fifo
+    return st
+
+
+def run_episode(world: World, learner: Any = None, steps: int = 5000, *, record_every: int = 10,
+                mode: str | None = None, controller: PID | None = None) -> Any:
+    """Run the closed loop from the world's current state in one compiled kernel.
+
+    Parameters and result as :func:`rtcldl.sim.trial.run_trial` (``engine`` of the result:
+    ``"njit"``).  The world is not advanced (see the module docstring); the learner and
+    the controller (reset first) are.
+
+    Raises
+    ------
+    ValueError
+        A dynamic-engine world, an unsupported learner option (named), a learner whose
+        predictor count differs from the world's, or non-finite wheel speeds (as ``World.step``).
+    TypeError
+        ``world``, ``learner`` or ``controller`` of the wrong type.
+    """
+    from rtcldl.kernels.internal import learner_clear_status
+    from rtcldl.sim.metrics import sensor_midpoints
+    from rtcldl.sim.trial import TrialResult
+
+    if not isinstance(world, World):
+        raise TypeError(f"world must be a World, got {type(world).__name__}")
+    if world.engine != "kinematic":
+        raise ValueError(f"engine 'njit' replaces the kinematic body; world.engine is {world.engine!r}")
+    steps = as_int(steps, "steps", 1)
+    record_every = as_int(record_every, "record_every", 1)
+    if controller is not None and not isinstance(controller, PID):
+        raise TypeError(f"controller must be a PID or None, got {type(controller).__name__}")
+    net = None
+    if learner is not None:
+        lstate, llayout, net = _learner_args(learner)
+        if learner.filterbank.n_channels != world.config.n_predictors:
+            raise ValueError(f"learner takes {learner.filterbank.n_channels} predictors, the world "
+                             f"has {world.config.n_predictors}")
+    else:
+        lstate, llayout = np.zeros(1), np.zeros(1, dtype=np.int64)
+    n_layers = net.n_layers if net is not None else 0
+    par = _params(world, net is not None, controller, record_every, n_layers)
+    if controller is not None:
+        controller.reset()
+    cfg = world.config
+    t_start = time.perf_counter()
+    w0 = (np.concatenate([w.ravel() for w in net.initial_weights]) if net is not None
+          else np.zeros(0))
+    w0_norm = np.array([np.linalg.norm(w) for w in net.initial_weights]) if net is not None else np.zeros(0)
+    n_rec = (steps + record_every - 1) // record_every
+    wd = np.zeros((n_rec, n_layers))
+    wd_steps = np.zeros(n_rec, dtype=np.int64)
+    trace = np.empty((K.N_TRACE, steps))
+    st = _start_state(world)
+    sensed = world._out.copy()
+    noise = _Noise(world)
+    stride = 1 if noise.on else 0
+    t, why = 0, K.RUN_DONE
+    while t < steps and why == K.RUN_DONE:
+        t1 = min(steps, t + CHUNK)
+        t, why = K.episode_run(world._img, world._local, world._par, noise.take(t1 - t), stride,
+                               sensed, par, st, lstate, llayout, w0, w0_norm, trace, wd,
+                               wd_steps, t, t1)
+    wall = time.perf_counter() - t_start
+    if controller is not None:  # leave the PID as its own step() would have
+        controller.integral = float(st[K.ST_PID_I])
+        controller._prev = float(st[K.ST_PID_PREV]) if st[K.ST_PID_HAS] else None
+    if why == K.RUN_DIVERGED:
+        learner_clear_status(lstate, llayout)  # as ClosedLoopLearner.step does on DivergenceError
+    elif why == K.RUN_NONFINITE:
+        raise ValueError(f"wheel speeds must be finite, got v_left={trace[K.TR_VL, t - 1]!r}, "
+                         f"v_right={trace[K.TR_VR, t - 1]!r} at step {t - 1}")
+    tr = trace[:, :t]
+    pose = np.ascontiguousarray(tr[K.TR_X:K.TR_TH + 1].T)
+    k = int(st[K.ST_NWD])
+    dist = world.track.locate(sensor_midpoints(pose, cfg.error_ahead))[0] if t else np.zeros(0)
+    if mode is None:
+        mode = "learn" if learner is not None else ("pid" if controller is not None else "reflex")
+    return TrialResult(
+        mode=mode, track=world.track.name, engine="njit", seed=world.seed,
+        learning_rate=float(net.learning_rate[0]) if net is not None else 0.0, steps=int(steps),
+        error=tr[K.TR_E].copy(), action=tr[K.TR_A].copy(), pose=pose,
+        v_left=tr[K.TR_VL].copy(), v_right=tr[K.TR_VR].copy(), wd_steps=wd_steps[:k],
+        weight_distance=wd[:k], first_layer=net.weights[0] if net is not None else None,
+        lost_line=why == K.RUN_LOST, diverged=why == K.RUN_DIVERGED, wall_time_s=wall,
+        line_distance=dist, success_distance=float(cfg.error_half_spacing))
