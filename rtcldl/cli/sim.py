@@ -88,8 +88,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=_non_negative_int, default=0,
                    help="seed of the sensor noise and the network's initial weights (default: 0)")
     p.add_argument("--track", default="wavy", metavar="NAME|FILE", help=_TRACK_HELP)
-    p.add_argument("--engine", choices=("kinematic", "dynamic"), default="kinematic",
-                   help="body model (default: kinematic)")
+    p.add_argument("--engine", choices=("kinematic", "dynamic", "njit"), default="kinematic",
+                   help="body model stepped from Python (kinematic, dynamic), or njit: the "
+                        "kinematic trial in one compiled kernel, bit for bit (default: kinematic)")
     p.add_argument("--noise", type=_fraction, default=None, metavar="STD",
                    help="sensor noise as a fraction of full scale (default: 0.01)")
     p.add_argument("--out", metavar="DIR", help="write traces (CSV), figures (PNG) and summary.json here")
@@ -111,11 +112,18 @@ def register(subparsers: Any) -> None:
                    help="steps per trial (default: 10000; 3000 with --quick)")
     r.add_argument("--repeats", type=_positive_int, default=None,
                    help="repeats per condition (default: 10; 3 with --quick)")
+    r.add_argument("--engine", choices=("kinematic", "njit"), default="kinematic",
+                   help="kinematic (pymunk, stepped from Python) or njit (the same trials in one "
+                        "compiled kernel each, bit for bit; default: kinematic)")
     r.add_argument("--docs-figure", metavar="PNG",
                    help="also write the overview figure (trajectories and E) here, e.g. docs/sim_trajectory.png")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print one JSON object to stdout")
     r.set_defaults(func=run_reproduce)
+
+
+class _Refused(Exception):
+    """An option the chosen engine cannot run (reported, not a traceback)."""
 
 
 def _fail(cmd: str, msg: str) -> int:
@@ -140,20 +148,32 @@ def run_sim(args: argparse.Namespace) -> int:
         msg = str(exc)
         return _fail("sim", msg if args.track in msg else f"{args.track}: {msg}")
     record = 1 if args.out else 10
+    run = run_trial
+    if args.engine == "njit":  # the whole episode in one kernel, on a kinematic world's start
+        from rtcldl.sim.episode import run_episode as run
 
     def one(mode: str):
-        world = World(config, track=track, engine=args.engine, seed=args.seed, raster=raster)
+        world = World(config, track=track, engine="kinematic" if args.engine == "njit" else args.engine,
+                      seed=args.seed, raster=raster)
         lconfig = LearnerConfig(loop_response=None if args.loop_response == "none" else args.loop_response)
         learner = make_learner(config.n_predictors, args.learning_rate, args.seed, lconfig,
                                sim_config=config) if mode == "learn" else None
         pid = PID(args.kp, args.ki, args.kd, dt=config.dt) if mode == "pid" else None
-        res = run_trial(world, learner, args.steps, record_every=record, mode=mode, controller=pid)
+        try:
+            res = run(world, learner, args.steps, record_every=record, mode=mode, controller=pid)
+        except ValueError as exc:  # an option the njit engine does not support
+            if args.engine != "njit":
+                raise
+            raise _Refused(str(exc)) from None
         if mode != "learn":
             res.learning_rate = 0.0
         return res
 
-    reflex = one("reflex")
-    result = reflex if args.mode == "reflex" else one(args.mode)
+    try:
+        reflex = one("reflex")
+        result = reflex if args.mode == "reflex" else one(args.mode)
+    except _Refused as exc:
+        return _fail("sim", str(exc))
     ref_mae = reflex.mean_abs_error
     # no success for a lost trial, nor when the reflex reference itself lost the line
     succ = result.success_step(ref_mae) if ref_mae > 0 and not reflex.lost_line else None
@@ -243,6 +263,8 @@ def run_reproduce(args: argparse.Namespace) -> int:
         return _fail("reproduce", f"cannot create {args.out!r}: {exc}")
     plan = quick_plan() if args.quick else full_plan()
     changes = {k: v for k, v in (("steps", args.steps), ("repeats", args.repeats)) if v is not None}
+    if args.engine != plan.engine:
+        changes["engine"] = args.engine
     if changes:
         import dataclasses
 

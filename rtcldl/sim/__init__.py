@@ -12,7 +12,8 @@ the actuator and the presets), :mod:`~rtcldl.sim.track` and
 :mod:`~rtcldl.sim.body` (pymunk drives), :mod:`~rtcldl.sim._kernels` (numba
 sensors), :mod:`~rtcldl.sim.world`, :mod:`~rtcldl.sim.controllers` (the PID
 baseline), :mod:`~rtcldl.sim.pairing` (learning against an older forward pass),
-:mod:`~rtcldl.sim.trial`, :mod:`~rtcldl.sim.metrics`; the study:
+:mod:`~rtcldl.sim.trial`, :mod:`~rtcldl.sim.episode` (the whole trial in one njit
+kernel, ``engine="njit"``), :mod:`~rtcldl.sim.metrics`; the study:
 :mod:`~rtcldl.sim.records` (typed records), :mod:`~rtcldl.sim.reproduce`
 (planning and running), :mod:`~rtcldl.sim.claims` (verdicts),
 :mod:`~rtcldl.sim.report` (tables, results.md) and
@@ -28,6 +29,7 @@ True
 """
 from rtcldl.sim.config import PRESETS, LearnerConfig, LookaheadRow, SimConfig
 from rtcldl.sim.controllers import PID
+from rtcldl.sim.episode import run_episode
 from rtcldl.sim.metrics import mean_abs, moving_average, rms, success_step, tail_rms
 from rtcldl.sim.track import BUILTIN_TRACKS, DEFAULT_TRACK, Raster, Track, TrackError
 from rtcldl.sim.trial import TrialResult, make_learner, run_trial, trial
@@ -36,5 +38,5 @@ from rtcldl.sim.world import World
 __all__ = [
     "SimConfig", "PRESETS", "PID", "LearnerConfig", "LookaheadRow", "Track", "TrackError", "Raster",
     "BUILTIN_TRACKS", "DEFAULT_TRACK", "World", "TrialResult", "make_learner", "run_trial",
-    "trial", "rms", "tail_rms", "mean_abs", "moving_average", "success_step",
+    "run_episode", "trial", "rms", "tail_rms", "mean_abs", "moving_average", "success_step",
 ]

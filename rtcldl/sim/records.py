@@ -38,7 +38,9 @@ class TrialSpec:
     ``"frozen"`` (trained on ``train_track``, then run with learning off).  ``shape`` is
     the track family (a built-in name, or ``"random"``); ``variant`` is None for the
     built-in track itself, else the seed of :meth:`Track.variant` / :meth:`Track.random`;
-    ``start`` is the start position as a fraction of the track's length.
+    ``start`` is the start position as a fraction of the track's length.  ``engine`` is
+    ``"kinematic"`` (the pymunk world stepped from Python) or ``"njit"`` (the same trial in
+    one compiled kernel, :mod:`rtcldl.sim.episode`).
     """
 
     exp: str
@@ -57,6 +59,7 @@ class TrialSpec:
     lag: Optional[int] = None
     loop_response: Optional[str] = None
     keep: tuple[str, ...] = ()
+    engine: str = "kinematic"
 
     @property
     def track(self) -> str:

@@ -50,6 +50,8 @@ INIT_VARIANTS: tuple[tuple[str, str, tuple[float, ...]], ...] = (
     ("small hidden U[-0.3, 0.3], zero output", "uniform_symmetric", (0.3, 0.3, 0.0)),
     ("U[-1, 1] hidden, random output U[-0.01, 0.01]", "uniform_symmetric", (1.0, 1.0, 0.01)),
 )
+#: ``Plan.engine``: the pymunk kinematic world, or the whole-episode kernel (bit for bit the same).
+ENGINES = ("kinematic", "njit")
 #: The PID grid (``kp``, ``ki`` per s, ``kd`` in s; gains in units of alpha).
 PID_GRID = ((0.25, 0.35, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0), (0.0, 3.0, 5.0, 10.0, 20.0, 30.0, 50.0),
             (0.0, 0.02, 0.04, 0.07, 0.1, 0.15))
@@ -76,6 +78,13 @@ class Plan:
     gradient_arms: tuple[str, ...] = ("measured",)
     record_every: int = 25
     name: str = "full"
+    #: ``"kinematic"`` or ``"njit"`` (see :data:`ENGINES`); the ``lag`` and ``gradient``
+    #: arms run on ``"kinematic"`` either way (the njit engine has neither learner).
+    engine: str = "kinematic"
+
+    def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
 
 
 def full_plan() -> Plan:
@@ -116,7 +125,7 @@ def grid_jobs(plan: Plan) -> list[list[TrialSpec]]:
     jobs = []
     for shape in plan.tracks:
         specs = [TrialSpec(exp="grid", mode="pid", pid=tuple(map(float, g)), steps=plan.grid_steps,
-                           **_world_spec(shape, 0)) for g in pts]
+                           engine=plan.engine, **_world_spec(shape, 0)) for g in pts]
         jobs += [specs[i:i + 24] for i in range(0, len(specs), 24)]
     return jobs
 
@@ -159,7 +168,12 @@ def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]]) -> l
                                    steps=plan.transfer_steps, **w),
                          TrialSpec(exp="transfer", mode="frozen", eta=MAIN_ETA, net_seed=r,
                                    train_track=plan.track, train_steps=s, steps=plan.transfer_steps, **w)])
-    return jobs
+    return [[dataclasses.replace(t, engine=_engine(plan, t)) for t in job] for job in jobs]
+
+
+def _engine(plan: Plan, spec: TrialSpec) -> str:
+    # the delayed pairing and the loop response have no njit learner (rtcldl.sim.episode)
+    return "kinematic" if spec.lag is not None or spec.loop_response is not None else plan.engine
 
 
 _CACHE: dict = {}
@@ -208,6 +222,7 @@ def _learner(spec: TrialSpec, config: SimConfig, lconfig: LearnerConfig):
 def _run_job(job: tuple[list[TrialSpec], SimConfig, LearnerConfig]) -> list[TrialRecord]:
     """Run one job (in a worker process); returns its records, success steps attached."""
     from rtcldl.sim.controllers import PID
+    from rtcldl.sim.episode import run_episode
     from rtcldl.sim.trial import run_trial
 
     specs, config, lconfig = job
@@ -218,6 +233,7 @@ def _run_job(job: tuple[list[TrialSpec], SimConfig, LearnerConfig]) -> list[Tria
         t0 = time.perf_counter()
         learner = pid = None
         train_tail, train_lost = None, False
+        run = run_episode if spec.engine == "njit" else run_trial
         if spec.mode == "learn":
             learner = _learner(spec, config, lconfig)
         elif spec.mode == "pid":
@@ -226,15 +242,15 @@ def _run_job(job: tuple[list[TrialSpec], SimConfig, LearnerConfig]) -> list[Tria
             if trained is None:
                 learner = _learner(spec, config, lconfig)
                 home = dataclasses.replace(spec, shape=spec.train_track, variant=None, start=0.0)
-                res = run_trial(_world(home, config), learner, spec.train_steps,
-                                record_every=spec.train_steps)
+                res = run(_world(home, config), learner, spec.train_steps,
+                          record_every=spec.train_steps)
                 learner.learning = False
                 trained = (learner, res)
             learner, res = trained
             learner.reset()
             train_tail, train_lost = res.tail_rms_error, bool(res.lost_line or res.diverged)
-        res = run_trial(_world(spec, config), learner, spec.steps, controller=pid,
-                        record_every=spec.steps if spec.mode == "frozen" else 25)
+        res = run(_world(spec, config), learner, spec.steps, controller=pid,
+                  record_every=spec.steps if spec.mode == "frozen" else 25)
         rec = TrialRecord(
             spec=spec, steps_run=res.steps_run, rms=res.rms_error, tail_rms=res.tail_rms_error,
             mean_abs=res.mean_abs_error, line_distance_rms_cm=res.line_distance_rms_cm,
@@ -293,9 +309,12 @@ def _warm_up(config: SimConfig, lconfig: LearnerConfig) -> None:
     from rtcldl.sim.trial import make_learner, run_trial
     from rtcldl.sim.world import World
 
+    from rtcldl.sim.episode import run_episode
+
     world = World(config, track=Track.straight(200.0))
     run_trial(world, make_learner(config.n_predictors, 1e-3, 0, lconfig, sim_config=config), 3,
               record_every=1)
+    run_episode(world, None, 3)  # one compiled specialisation serves every mode
 
 
 def _worker_init() -> None:

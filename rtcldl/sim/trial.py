@@ -33,9 +33,11 @@ from rtcldl.sim.controllers import PID
 from rtcldl.sim.metrics import mean_abs, rms, sensor_midpoints, success_step, tail_rms
 from rtcldl.sim.world import TrackLike, World
 
-__all__ = ["TrialResult", "make_learner", "run_trial", "trial", "MODES"]
+__all__ = ["TrialResult", "make_learner", "run_trial", "trial", "MODES", "TRIAL_ENGINES"]
 
 MODES = ("reflex", "learn", "pid")
+#: ``trial(engine=...)``: the World's bodies, and the whole-episode kernel.
+TRIAL_ENGINES = ("kinematic", "dynamic", "njit")
 
 
 def make_learner(n_predictors: int, learning_rate: float, seed: int,
@@ -315,16 +317,25 @@ def trial(track: TrackLike = "wavy", mode: str = "learn", learning_rate: float =
     ``kp, ki, kd`` for ``mode="pid"``) and run one trial.
 
     The seed sets both the world's noise generator and the network's initial weights.
+    ``engine`` is a body of :data:`rtcldl.sim.body.ENGINES` (``"kinematic"``, ``"dynamic"``)
+    stepped from Python, or ``"njit"``: the whole episode in one compiled kernel
+    (:func:`rtcldl.sim.episode.run_episode`, the kinematic trial bit for bit).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    world = World(config, track=track, engine=engine, seed=seed)
+    if engine not in TRIAL_ENGINES:
+        raise ValueError(f"engine must be one of {TRIAL_ENGINES}, got {engine!r}")
+    njit = engine == "njit"
+    world = World(config, track=track, engine="kinematic" if njit else engine, seed=seed)
     learner = None
     if mode == "learn":
         learner = make_learner(world.config.n_predictors, learning_rate, seed, learner_config,
                                sim_config=world.config)
     pid = PID(kp, ki, kd, dt=world.config.dt) if mode == "pid" else None
-    res = run_trial(world, learner, steps, record_every=record_every, mode=mode, controller=pid)
+    run = run_trial
+    if njit:
+        from rtcldl.sim.episode import run_episode as run
+    res = run(world, learner, steps, record_every=record_every, mode=mode, controller=pid)
     if mode != "learn":
         res.learning_rate = 0.0
     return res

@@ -59,7 +59,10 @@ class World:
         if not isinstance(config, SimConfig):
             raise TypeError(f"config must be a SimConfig, got {type(config).__name__}")
         if engine not in ENGINES:
-            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+            # the compiled engine runs whole episodes, not one step at a time
+            hint = ("; 'njit' is a whole-episode engine: trial(engine='njit') or "
+                    "rtcldl.sim.episode.run_episode(world, ...)") if engine == "njit" else ""
+            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}{hint}")
         seed = as_int(seed, "seed", 0)
         self.config = config
         self.track = Track.resolve(track)
