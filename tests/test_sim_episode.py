@@ -169,3 +169,27 @@ def test_bad_input_is_refused_and_nothing_changes():
         trial("wavy", "reflex", steps=10, engine="numba")
     with pytest.raises(ValueError, match="whole-episode"):
         World(cfg, engine="njit")
+
+
+@pytest.mark.parametrize("closed", [True, False])
+def test_line_distance_kernel_equals_track_locate(closed):
+    from rtcldl.sim._line_kernel import WINDOW, clearance, line_distance
+    from rtcldl.sim.track import Track
+
+    wavy = Track.builtin("wavy")
+    track = wavy if closed else Track(wavy.points[:400], closed=False, name="open")
+    pts, n = track.points, len(track.points)
+    rng = np.random.default_rng(0)
+    # a walk along the line with growing offsets (window path), then points far away (fallback)
+    i = np.arange(0, 3 * n, 3) % n if closed else np.arange(0, n, 1)
+    q = pts[i] + rng.normal(0.0, 1.0, (len(i), 2)) * np.linspace(0.01, 3.0, len(i))[:, None]
+    q = np.vstack([q, rng.uniform(pts.min(0) - 40, pts.max(0) + 40, (300, 2))])
+    want, want_idx = track.locate(q)
+    clear = clearance(pts, track.closed, WINDOW)
+    assert 0 < clear < 10
+    hint, got, idx = 0, np.empty(len(q)), np.empty(len(q), dtype=np.int64)
+    for k, (x, y) in enumerate(q):
+        got[k], hint = line_distance(pts, track.closed, WINDOW, clear, x, y, hint)
+        idx[k] = hint
+    np.testing.assert_array_equal(idx, want_idx)
+    np.testing.assert_array_equal(got, want)

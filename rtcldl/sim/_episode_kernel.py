@@ -25,29 +25,31 @@ from __future__ import annotations
 
 import math
 
-from rtcldl.kernels import layer_views, learner_parts, learner_tick
+from rtcldl.kernels import learner_tick
 from rtcldl.kernels._jit import kernel  # the package's one decorator (and its flags)
 from rtcldl.sim._kernels import OUT_DARKEST, OUT_E, OUT_READINGS, sense
+from rtcldl.sim._line_kernel import line_distance
 
 #: Carried loop state: pose, wheel speeds, line-lost counter, PID memory, FIFO head,
 #: weight-distance records written so far; then the FIFO ``(delay, 2)`` of commands.
 STATE_FIELDS = ("x", "y", "theta", "wheel_left", "wheel_right", "steps_without_line",
-                "pid_integral", "pid_prev", "pid_has_prev", "fifo_head", "n_wd")
+                "pid_integral", "pid_prev", "pid_has_prev", "fifo_head", "n_wd", "line_vertex")
 #: Parameters of one episode (copied from SimConfig, the PID and the trial's options).
 PARAM_FIELDS = ("dt", "v0", "alpha", "beta", "inv_wheel_base", "speed_limit", "lag_gain",
                 "line_threshold", "patience", "delay", "learn", "pid", "kp", "ki", "kd",
-                "pid_dt", "record_every", "n_layers")
+                "pid_dt", "record_every", "error_ahead", "closed", "window", "clearance")
 
 (ST_X, ST_Y, ST_THETA, ST_WL, ST_WR, ST_LINE, ST_PID_I, ST_PID_PREV, ST_PID_HAS, ST_HEAD,
- ST_NWD) = range(len(STATE_FIELDS))
+ ST_NWD, ST_VERTEX) = range(len(STATE_FIELDS))
 ST_FIFO = len(STATE_FIELDS)
 (PAR_DT, PAR_V0, PAR_ALPHA, PAR_BETA, PAR_INVB, PAR_LIM, PAR_LAG, PAR_SEE, PAR_PATIENCE,
- PAR_DELAY, PAR_LEARN, PAR_PID, PAR_KP, PAR_KI, PAR_KD, PAR_PID_DT, PAR_REC,
- PAR_NL) = range(len(PARAM_FIELDS))
+ PAR_DELAY, PAR_LEARN, PAR_PID, PAR_KP, PAR_KI, PAR_KD, PAR_PID_DT, PAR_REC, PAR_AHEAD,
+ PAR_CLOSED, PAR_WINDOW, PAR_CLEAR) = range(len(PARAM_FIELDS))
 
-#: Trace rows (``trace[TR_*, t]``).
-TR_E, TR_A, TR_X, TR_Y, TR_TH, TR_VL, TR_VR = range(7)
-N_TRACE = 7
+#: Trace rows (``trace[TR_*, t]``): E, A_P, pose, wheel speeds, line distance of the
+#: error sensors' midpoint (``Track.locate(sensor_midpoints(pose, error_ahead))``).
+TR_E, TR_A, TR_X, TR_Y, TR_TH, TR_VL, TR_VR, TR_LD = range(8)
+N_TRACE = 8
 
 #: Why :func:`episode_run` returned.
 RUN_DONE, RUN_LOST, RUN_DIVERGED, RUN_NONFINITE = range(4)
@@ -56,29 +58,28 @@ _DBL_MAX = 1.7976931348623157e308  # |x| <= DBL_MAX: a finiteness test the fastm
 
 
 @kernel
-def weight_distance(lstate, llayout, n_layers, w0, w0_norm, out):
+def weight_distance(lstate, w_at, w0, w0_norm, out):
     """``out[l] = ||W^l - W0^l|| / ||W0^l||`` (the absolute distance when ``||W0^l|| = 0``).
 
-    ``w0`` holds the initial weights of every layer, flat and in layer order (the layout
-    of ``Network.initial_weights``); ``w0_norm`` their Frobenius norms.
+    ``w_at[l] = (offset, size)`` locates layer ``l``'s weights in the learner's state
+    (from ``rtcldl.kernels.layer_views``); ``w0`` holds the initial weights of every
+    layer, flat and in layer order; ``w0_norm`` their Frobenius norms.
     """
-    net_state, net_layout = learner_parts(lstate, llayout)[2:]
     o = 0
-    for l in range(n_layers):
-        w = layer_views(net_state, net_layout, l)[0]
+    for l in range(w_at.shape[0]):
+        a = w_at[l, 0]
         s = 0.0
-        for i in range(w.shape[0]):
-            for j in range(w.shape[1]):
-                d = w[i, j] - w0[o]
-                s += d * d
-                o += 1
+        for i in range(w_at[l, 1]):
+            d = lstate[a + i] - w0[o + i]
+            s += d * d
+        o += w_at[l, 1]
         dist = math.sqrt(s)
         out[l] = dist / w0_norm[l] if w0_norm[l] > 0 else dist
 
 
 @kernel(strict=True)  # IEEE arithmetic, as pymunk's and Python's: bit for bit the same trial
 def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, llayout,
-                w0, w0_norm, trace, wd, wd_steps, t0, t1):
+                w_at, w0, w0_norm, trace, wd, wd_steps, t0, t1, line):
     """Run steps ``t0 .. t1-1`` of an episode (see the module docstring).
 
     Parameters
@@ -95,14 +96,17 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
         Parameters (``PAR_*``) and carried state (``ST_*``, then the FIFO), updated in place.
     lstate, llayout :
         The learner's ``kernel_args`` (any arrays when ``par[PAR_LEARN] == 0``).
-    w0, w0_norm :
-        Initial weights (flat) and their norms per layer, for the weight distance.
+    w_at, w0, w0_norm :
+        Where each layer's weights are in ``lstate``, the initial weights (flat) and their
+        norms per layer, for the weight distance (:func:`weight_distance`).
     trace : (N_TRACE, steps) float64
-        Written at columns ``t0 .. t_end-1``: E, A_P, x, y, heading, V_L, V_R.
+        Written at columns ``t0 .. t_end-1``: E, A_P, x, y, heading, V_L, V_R, line distance.
     wd : (k, n_layers) float64, wd_steps : (k,) int64
         Weight distance records (every ``record_every`` steps, after that step's update).
     t0, t1 : int
         Steps to run.
+    line : (n_vertices, 2) float64
+        The track's centreline (``Track.points``), for the line distance.
 
     Returns
     -------
@@ -131,7 +135,11 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
     kd = par[PAR_KD]
     pid_dt = par[PAR_PID_DT]
     rec = int(par[PAR_REC])
-    n_layers = int(par[PAR_NL])
+    ahead = par[PAR_AHEAD]
+    closed = par[PAR_CLOSED] != 0.0
+    window = int(par[PAR_WINDOW])
+    clear = par[PAR_CLEAR]
+    vertex = int(st[ST_VERTEX])
     n = local.shape[0]
     p = sensed[OUT_READINGS + n:]  # the predictors: a view into the sensor buffer
     x = st[ST_X]
@@ -153,11 +161,11 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
         if learn:
             a = learner_tick(lstate, llayout, p, e)
             if not abs(a) <= _DBL_MAX:
-                _save(st, x, y, th, wl, wr, head, k)
+                _save(st, x, y, th, wl, wr, head, k, vertex)
                 return t, RUN_DIVERGED
             u = alpha * r + beta * a
             if t % rec == rec - 1:
-                weight_distance(lstate, llayout, n_layers, w0, w0_norm, wd[k])
+                weight_distance(lstate, w_at, w0, w0_norm, wd[k])
                 wd_steps[k] = t
                 k += 1
         else:
@@ -172,9 +180,13 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
         trace[TR_TH, t] = th
         trace[TR_VL, t] = vl
         trace[TR_VR, t] = vr
+        # the metric: as sensor_midpoints + Track.locate after run_trial
+        ld, vertex = line_distance(line, closed, window, clear, x + ahead * math.cos(th),
+                                   y + ahead * math.sin(th), vertex)
+        trace[TR_LD, t] = ld
         # the actuator (World.step)
         if not (abs(vl) <= _DBL_MAX and abs(vr) <= _DBL_MAX):
-            _save(st, x, y, th, wl, wr, head, k)
+            _save(st, x, y, th, wl, wr, head, k, vertex)
             return t + 1, RUN_NONFINITE
         if clip:
             vl = min(max(vl, -lim), lim)
@@ -217,14 +229,14 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
         else:
             st[ST_LINE] += 1.0
             if st[ST_LINE] >= patience:
-                _save(st, x, y, th, wl, wr, head, k)
+                _save(st, x, y, th, wl, wr, head, k, vertex)
                 return t + 1, RUN_LOST
-    _save(st, x, y, th, wl, wr, head, k)
+    _save(st, x, y, th, wl, wr, head, k, vertex)
     return t1, RUN_DONE
 
 
 @kernel(inline=True)
-def _save(st, x, y, th, wl, wr, head, k):
+def _save(st, x, y, th, wl, wr, head, k, vertex):
     st[ST_X] = x
     st[ST_Y] = y
     st[ST_THETA] = th
@@ -232,3 +244,4 @@ def _save(st, x, y, th, wl, wr, head, k):
     st[ST_WR] = wr
     st[ST_HEAD] = float(head)
     st[ST_NWD] = float(k)
+    st[ST_VERTEX] = float(vertex)

@@ -36,6 +36,7 @@ import numpy as np
 
 from rtcldl._checks import as_int
 from rtcldl.sim import _episode_kernel as K
+from rtcldl.sim._line_kernel import WINDOW, clearance
 from rtcldl.sim.controllers import PID
 from rtcldl.sim.world import _NOISE_BLOCK, World
 
@@ -95,7 +96,7 @@ def _learner_args(learner: Any) -> tuple[np.ndarray, np.ndarray, Any]:
     raise TypeError(f"learner must be a ClosedLoopLearner or None, got {type(learner).__name__}")
 
 
-def _params(world: World, learn: bool, pid: PID | None, record_every: int, n_layers: int) -> np.ndarray:
+def _params(world: World, learn: bool, pid: PID | None, record_every: int) -> np.ndarray:
     c = world.config
     par = np.zeros(len(K.PARAM_FIELDS))
     par[K.PAR_DT], par[K.PAR_V0], par[K.PAR_ALPHA], par[K.PAR_BETA] = c.dt, c.v0, c.alpha, c.beta
@@ -110,8 +111,28 @@ def _params(world: World, learn: bool, pid: PID | None, record_every: int, n_lay
         par[K.PAR_PID], par[K.PAR_KP], par[K.PAR_KI], par[K.PAR_KD] = 1.0, pid.kp, pid.ki, pid.kd
         par[K.PAR_PID_DT] = pid.dt
     par[K.PAR_REC] = record_every
-    par[K.PAR_NL] = n_layers
+    track = world.track
+    par[K.PAR_AHEAD] = c.error_ahead
+    par[K.PAR_CLOSED] = float(track.closed)
+    par[K.PAR_WINDOW] = WINDOW
+    clear = getattr(track, "_clearance", None)  # once per track (as Track.locate keeps its tree)
+    if clear is None:
+        clear = track._clearance = clearance(track.points, track.closed, WINDOW)
+    par[K.PAR_CLEAR] = clear
     return par
+
+
+def _weights_at(lstate: np.ndarray, llayout: np.ndarray, n_layers: int) -> np.ndarray:
+    """``(offset, size)`` of each layer's weights inside the learner's state."""
+    from rtcldl.kernels import layer_views, learner_parts
+
+    net_state, net_layout = learner_parts(lstate, llayout)[2:]
+    base = lstate.__array_interface__["data"][0]
+    at = np.zeros((n_layers, 2), dtype=np.int64)
+    for l in range(n_layers):
+        w = layer_views(net_state, net_layout, l)[0]
+        at[l] = (w.__array_interface__["data"][0] - base) // w.itemsize, w.size
+    return at
 
 
 def _start_state(world: World) -> np.ndarray:
@@ -141,7 +162,6 @@ def run_episode(world: World, learner: Any = None, steps: int = 5000, *, record_
         ``world``, ``learner`` or ``controller`` of the wrong type.
     """
     from rtcldl.kernels.internal import learner_clear_status
-    from rtcldl.sim.metrics import sensor_midpoints
     from rtcldl.sim.trial import TrialResult
 
     if not isinstance(world, World):
@@ -161,7 +181,8 @@ def run_episode(world: World, learner: Any = None, steps: int = 5000, *, record_
     else:
         lstate, llayout = np.zeros(1), np.zeros(1, dtype=np.int64)
     n_layers = net.n_layers if net is not None else 0
-    par = _params(world, net is not None, controller, record_every, n_layers)
+    par = _params(world, net is not None, controller, record_every)
+    w_at = _weights_at(lstate, llayout, n_layers) if net is not None else np.zeros((0, 2), dtype=np.int64)
     if controller is not None:
         controller.reset()
     cfg = world.config
@@ -181,8 +202,8 @@ def run_episode(world: World, learner: Any = None, steps: int = 5000, *, record_
     while t < steps and why == K.RUN_DONE:
         t1 = min(steps, t + CHUNK)
         t, why = K.episode_run(world._img, world._local, world._par, noise.take(t1 - t), stride,
-                               sensed, par, st, lstate, llayout, w0, w0_norm, trace, wd,
-                               wd_steps, t, t1)
+                               sensed, par, st, lstate, llayout, w_at, w0, w0_norm, trace, wd,
+                               wd_steps, t, t1, world.track.points)
     wall = time.perf_counter() - t_start
     if controller is not None:  # leave the PID as its own step() would have
         controller.integral = float(st[K.ST_PID_I])
@@ -195,7 +216,6 @@ def run_episode(world: World, learner: Any = None, steps: int = 5000, *, record_
     tr = trace[:, :t]
     pose = np.ascontiguousarray(tr[K.TR_X:K.TR_TH + 1].T)
     k = int(st[K.ST_NWD])
-    dist = world.track.locate(sensor_midpoints(pose, cfg.error_ahead))[0] if t else np.zeros(0)
     if mode is None:
         mode = "learn" if learner is not None else ("pid" if controller is not None else "reflex")
     return TrialResult(
@@ -205,4 +225,4 @@ def run_episode(world: World, learner: Any = None, steps: int = 5000, *, record_
         v_left=tr[K.TR_VL].copy(), v_right=tr[K.TR_VR].copy(), wd_steps=wd_steps[:k],
         weight_distance=wd[:k], first_layer=net.weights[0] if net is not None else None,
         lost_line=why == K.RUN_LOST, diverged=why == K.RUN_DIVERGED, wall_time_s=wall,
-        line_distance=dist, success_distance=float(cfg.error_half_spacing))
+        line_distance=tr[K.TR_LD].copy(), success_distance=float(cfg.error_half_spacing))
