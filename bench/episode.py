@@ -11,10 +11,13 @@ learner, as a study runs them, and times it end to end:
 * ``njit``:    :func:`rtcldl.sim.episode.run_episode` (noise draw + kernel + metrics),
 * ``pymunk``:  :func:`rtcldl.sim.trial.run_trial` on the kinematic pymunk world,
 
-interleaved in the same run; plus the parts of the njit trial (``reflex``: the same
-episode without a learner, i.e. plant + sensors + noise; ``kernel``: the compiled loop
-alone with the noise pre-drawn; ``noise``: drawing the noise; ``metrics``: the line
-distance after the run).  Medians over the repeats; nothing is asserted.
+interleaved in the same run; plus the parts of the njit trial: ``reflex`` (the same
+episode without a learner: plant, sensors, noise, metrics), ``learner`` (the learner's
+batch kernel ``learner_run`` on the same trial's predictors and errors: the peer that
+shows the learner's share), ``kernel`` (the compiled loop alone, noise pre-drawn) and
+``noise`` (drawing the World's noise stream).  Medians over the repeats of wall-clock
+time and of this thread's CPU time (on a loaded machine the CPU time leaves out the
+time the thread waited for a core); nothing is asserted.
 :func:`measure` returns the same numbers for ``bench/run.py``.
 """
 from __future__ import annotations
@@ -28,7 +31,6 @@ import numpy as np
 
 from rtcldl.sim.config import SimConfig
 from rtcldl.sim.episode import _Noise, run_episode
-from rtcldl.sim.metrics import sensor_midpoints
 from rtcldl.sim.trial import make_learner, run_trial
 from rtcldl.sim.world import World
 
@@ -37,13 +39,14 @@ TARGET_STEPS_PER_S = 500_000
 
 
 def _kernel_only(world: World, learner, steps: int) -> float:
-    """Seconds in the compiled loop alone (noise pre-drawn, results not assembled)."""
+    """CPU seconds in the compiled loop alone (noise pre-drawn, results not assembled)."""
     from rtcldl.sim import _episode_kernel as K
-    from rtcldl.sim.episode import _params, _start_state
+    from rtcldl.sim.episode import _WINDOWS, _clearances, _params, _start_state, _weights_at
 
     net = learner.network
     lstate, llayout = learner.kernel_args
-    par = _params(world, True, None, 10, net.n_layers)
+    par = _params(world, True, None, 10)
+    w_at = _weights_at(lstate, llayout, net.n_layers)
     w0 = np.concatenate([w.ravel() for w in net.initial_weights])
     w0n = np.array([np.linalg.norm(w) for w in net.initial_weights])
     wd = np.zeros((steps // 10 + 1, net.n_layers))
@@ -51,52 +54,61 @@ def _kernel_only(world: World, learner, steps: int) -> float:
     trace = np.empty((K.N_TRACE, steps))
     st, sensed = _start_state(world), world._out.copy()
     noise = _Noise(world).take(steps)
-    t0 = time.perf_counter()
+    c0 = time.thread_time()
     K.episode_run(world._img, world._local, world._par, noise, 1, sensed, par, st, lstate,
-                  llayout, w0, w0n, trace, wd, wds, 0, steps)
-    return time.perf_counter() - t0
+                  llayout, w_at, w0, w0n, trace, wd, wds, 0, steps, world.track.points,
+                  _WINDOWS, _clearances(world.track))
+    return time.thread_time() - c0
+
+
+def _timed(fn, *args):
+    """(wall seconds, CPU seconds of this thread) of one call."""
+    c0, t0 = time.thread_time(), time.perf_counter()
+    fn(*args)
+    return time.perf_counter() - t0, time.thread_time() - c0
 
 
 def measure(steps: int = 20000, repeats: int = 7, pymunk: bool = True) -> dict:
-    """Median steps/s of each row (see the module docstring) and the njit/pymunk ratio."""
+    """Median steps/s of each row (see the module docstring), wall clock and CPU time, and
+    the njit/pymunk ratio."""
+    from rtcldl.kernels import learner_run
+
     cfg = SimConfig()
     world = World(cfg, track="wavy", seed=0)
     fresh = lambda: make_learner(cfg.n_predictors, 1e-2, 0, sim_config=cfg)  # noqa: E731
-    run_episode(world, fresh(), 200)  # compile or load the kernels
-    rows: dict[str, list[float]] = {k: [] for k in ("njit", "pymunk", "reflex", "kernel", "noise",
-                                                    "metrics")}
-    lost = []
+    res = run_episode(world, fresh(), steps)  # compile or load the kernels
+    # the learner's batch kernel on this trial's own inputs: the peer for the learner's share
+    P = np.empty((steps, cfg.n_predictors))
+    E = res.error.reshape(-1, 1).copy()
+    rec = World(cfg, track="wavy", seed=0)
+    for t in range(steps):  # the predictors along the same trajectory
+        P[t] = rec.place(*res.pose[t])[1]
+    wall: dict[str, list[float]] = {k: [] for k in ("njit", "pymunk", "reflex", "learner")}
+    cpu: dict[str, list[float]] = {k: [] for k in ("njit", "pymunk", "reflex", "learner", "kernel", "noise")}
     for _ in range(repeats):
-        lrn = fresh()
-        t0 = time.perf_counter()
-        res = run_episode(world, lrn, steps)
-        rows["njit"].append(time.perf_counter() - t0)
-        lost.append(res.steps_run < steps)
+        rows = [("njit", run_episode, (world, fresh(), steps)),
+                ("reflex", run_episode, (world, None, steps))]
         if pymunk:
-            lrn = fresh()
+            rows.append(("pymunk", run_trial, (world, fresh(), steps)))
+        lstate, llayout = fresh().kernel_args
+        rows.append(("learner", learner_run, (lstate, llayout, P, E, np.empty(steps))))
+        for name, fn, args in rows:
             world.reset()
-            t0 = time.perf_counter()
-            run_trial(world, lrn, steps)
-            rows["pymunk"].append(time.perf_counter() - t0)
-            world.reset()
-        t0 = time.perf_counter()
-        run_episode(world, None, steps)
-        rows["reflex"].append(time.perf_counter() - t0)
-        rows["kernel"].append(_kernel_only(world, fresh(), steps))
-        t0 = time.perf_counter()
-        _Noise(world).take(steps)
-        rows["noise"].append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        world.track.locate(sensor_midpoints(res.pose, cfg.error_ahead))
-        rows["metrics"].append(time.perf_counter() - t0)
-    med = {k: statistics.median(v) for k, v in rows.items() if v}
-    out = {"steps": steps, "repeats": repeats, "lost_line": any(lost),
-           "seconds": med,
-           "steps_per_s": {k: steps / v for k, v in med.items() if k in ("njit", "pymunk", "reflex", "kernel")},
-           "us_per_step": {k: 1e6 * v / steps for k, v in med.items()},
+            w, c = _timed(fn, *args)
+            wall[name].append(w)
+            cpu[name].append(c)
+        world.reset()
+        cpu["kernel"].append(_kernel_only(world, fresh(), steps))
+        cpu["noise"].append(_timed(_Noise(world).take, steps)[1])
+    med_w = {k: statistics.median(v) for k, v in wall.items() if v}
+    med_c = {k: statistics.median(v) for k, v in cpu.items() if v}
+    out = {"steps": steps, "repeats": repeats, "lost_line": res.steps_run < steps,
+           "wall_steps_per_s": {k: steps / v for k, v in med_w.items()},
+           "cpu_steps_per_s": {k: steps / v for k, v in med_c.items()},
+           "cpu_us_per_step": {k: 1e6 * v / steps for k, v in med_c.items()},
            "target_steps_per_s": TARGET_STEPS_PER_S}
-    if "pymunk" in med:
-        out["ratio_njit_over_pymunk"] = med["pymunk"] / med["njit"]
+    if "pymunk" in med_w:
+        out["ratio_njit_over_pymunk"] = med_w["pymunk"] / med_w["njit"]
     return out
 
 
@@ -108,13 +120,14 @@ def main() -> None:
     args = ap.parse_args()
     r = measure(args.steps, args.repeats)
     print(f"simulation throughput, simulation net, {args.steps} steps, median of {args.repeats}")
-    print("| row | steps/s | us/step |\n|---|---|---|")
-    for k in ("njit", "pymunk", "reflex", "kernel"):
-        print(f"| {k} | {r['steps_per_s'][k]:,.0f} | {r['us_per_step'][k]:.3f} |")
-    for k in ("noise", "metrics"):
-        print(f"| ({k}) | | {r['us_per_step'][k]:.3f} |")
-    print(f"njit / pymunk: {r['ratio_njit_over_pymunk']:.1f}x;  target {TARGET_STEPS_PER_S:,} steps/s: "
-          f"{'met' if r['steps_per_s']['njit'] >= TARGET_STEPS_PER_S else 'MISSED'}")
+    print("| row | steps/s (wall) | steps/s (CPU) | CPU us/step |\n|---|---|---|---|")
+    for k in ("njit", "pymunk", "reflex", "learner", "kernel", "noise"):
+        w = r["wall_steps_per_s"].get(k)
+        print(f"| {k} | {'' if w is None else f'{w:,.0f}'} | {r['cpu_steps_per_s'][k]:,.0f} | "
+              f"{r['cpu_us_per_step'][k]:.3f} |")
+    best = r["wall_steps_per_s"]["njit"]
+    print(f"njit / pymunk: {r['ratio_njit_over_pymunk']:.1f}x;  target {TARGET_STEPS_PER_S:,} steps/s "
+          f"(wall): {'met' if best >= TARGET_STEPS_PER_S else 'MISSED'}")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(r, fh, indent=1)

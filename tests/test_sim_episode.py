@@ -173,7 +173,7 @@ def test_bad_input_is_refused_and_nothing_changes():
 
 @pytest.mark.parametrize("closed", [True, False])
 def test_line_distance_kernel_equals_track_locate(closed):
-    from rtcldl.sim._line_kernel import WINDOW, clearance, line_distance
+    from rtcldl.sim._line_kernel import WINDOWS, clearances, line_distance
     from rtcldl.sim.track import Track
 
     wavy = Track.builtin("wavy")
@@ -185,11 +185,12 @@ def test_line_distance_kernel_equals_track_locate(closed):
     q = pts[i] + rng.normal(0.0, 1.0, (len(i), 2)) * np.linspace(0.01, 3.0, len(i))[:, None]
     q = np.vstack([q, rng.uniform(pts.min(0) - 40, pts.max(0) + 40, (300, 2))])
     want, want_idx = track.locate(q)
-    clear = clearance(pts, track.closed, WINDOW)
-    assert 0 < clear < 10
+    clear = clearances(pts, track.closed)
+    assert np.all((0 < clear) & (clear < 10)) and clear[0] < clear[1]
+    windows = np.array(WINDOWS, dtype=np.int64)
     hint, got, idx = 0, np.empty(len(q)), np.empty(len(q), dtype=np.int64)
     for k, (x, y) in enumerate(q):
-        got[k], hint = line_distance(pts, track.closed, WINDOW, clear, x, y, hint)
+        got[k], hint = line_distance(pts, track.closed, windows, clear, x, y, hint)
         idx[k] = hint
     np.testing.assert_array_equal(idx, want_idx)
     np.testing.assert_array_equal(got, want)

@@ -37,14 +37,14 @@ STATE_FIELDS = ("x", "y", "theta", "wheel_left", "wheel_right", "steps_without_l
 #: Parameters of one episode (copied from SimConfig, the PID and the trial's options).
 PARAM_FIELDS = ("dt", "v0", "alpha", "beta", "inv_wheel_base", "speed_limit", "lag_gain",
                 "line_threshold", "patience", "delay", "learn", "pid", "kp", "ki", "kd",
-                "pid_dt", "record_every", "error_ahead", "closed", "window", "clearance")
+                "pid_dt", "record_every", "error_ahead", "closed")
 
 (ST_X, ST_Y, ST_THETA, ST_WL, ST_WR, ST_LINE, ST_PID_I, ST_PID_PREV, ST_PID_HAS, ST_HEAD,
  ST_NWD, ST_VERTEX) = range(len(STATE_FIELDS))
 ST_FIFO = len(STATE_FIELDS)
 (PAR_DT, PAR_V0, PAR_ALPHA, PAR_BETA, PAR_INVB, PAR_LIM, PAR_LAG, PAR_SEE, PAR_PATIENCE,
  PAR_DELAY, PAR_LEARN, PAR_PID, PAR_KP, PAR_KI, PAR_KD, PAR_PID_DT, PAR_REC, PAR_AHEAD,
- PAR_CLOSED, PAR_WINDOW, PAR_CLEAR) = range(len(PARAM_FIELDS))
+ PAR_CLOSED) = range(len(PARAM_FIELDS))
 
 #: Trace rows (``trace[TR_*, t]``): E, A_P, pose, wheel speeds, line distance of the
 #: error sensors' midpoint (``Track.locate(sensor_midpoints(pose, error_ahead))``).
@@ -79,7 +79,7 @@ def weight_distance(lstate, w_at, w0, w0_norm, out):
 
 @kernel(strict=True)  # IEEE arithmetic, as pymunk's and Python's: bit for bit the same trial
 def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, llayout,
-                w_at, w0, w0_norm, trace, wd, wd_steps, t0, t1, line):
+                w_at, w0, w0_norm, trace, wd, wd_steps, t0, t1, line, windows, clears):
     """Run steps ``t0 .. t1-1`` of an episode (see the module docstring).
 
     Parameters
@@ -107,6 +107,9 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
         Steps to run.
     line : (n_vertices, 2) float64
         The track's centreline (``Track.points``), for the line distance.
+    windows, clears : (k,) int64, (k,) float64
+        The nearest-vertex search windows and their clearances
+        (:func:`rtcldl.sim._line_kernel.line_distance`).
 
     Returns
     -------
@@ -137,8 +140,6 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
     rec = int(par[PAR_REC])
     ahead = par[PAR_AHEAD]
     closed = par[PAR_CLOSED] != 0.0
-    window = int(par[PAR_WINDOW])
-    clear = par[PAR_CLEAR]
     vertex = int(st[ST_VERTEX])
     n = local.shape[0]
     p = sensed[OUT_READINGS + n:]  # the predictors: a view into the sensor buffer
@@ -149,6 +150,9 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
     wr = st[ST_WR]
     head = int(st[ST_HEAD])
     k = int(st[ST_NWD])
+    # cos/sin of the heading, carried: an arc's end angle th + omega dt is the next heading
+    cth = math.cos(th)
+    sth = math.sin(th)
     for t in range(t0, t1):
         e = sensed[OUT_E]
         r = e
@@ -181,8 +185,8 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
         trace[TR_VL, t] = vl
         trace[TR_VR, t] = vr
         # the metric: as sensor_midpoints + Track.locate after run_trial
-        ld, vertex = line_distance(line, closed, window, clear, x + ahead * math.cos(th),
-                                   y + ahead * math.sin(th), vertex)
+        ld, vertex = line_distance(line, closed, windows, clears, x + ahead * cth, y + ahead * sth,
+                                   vertex)
         trace[TR_LD, t] = ld
         # the actuator (World.step)
         if not (abs(vl) <= _DBL_MAX and abs(vr) <= _DBL_MAX):
@@ -215,13 +219,20 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
             mid = th + 0.5 * wdt
             vx = v * math.cos(mid)
             vy = v * math.sin(mid)
+            th = th + wdt  # = th + omega * dt, the same rounding
+            cth = math.cos(th)
+            sth = math.sin(th)
         else:
             rad = v / omega / dt
-            vx = rad * (math.sin(th + wdt) - math.sin(th))
-            vy = rad * (math.cos(th) - math.cos(th + wdt))
+            th = th + wdt
+            s1 = math.sin(th)
+            c1 = math.cos(th)
+            vx = rad * (s1 - sth)
+            vy = rad * (cth - c1)
+            cth = c1
+            sth = s1
         x = x + vx * dt
         y = y + vy * dt
-        th = th + omega * dt
         # the sensors and the line-lost counter (World._sense)
         sense(img, local, spar, x, y, th, noise, (t - t0) * noise_row, sensed)
         if sensed[OUT_DARKEST] > see:

@@ -3,8 +3,8 @@
 :meth:`rtcldl.sim.track.Track.locate` finds the nearest centreline vertex with a k-d
 tree and projects the point on the two segments beside it.  :func:`line_distance` does
 the same arithmetic (bit for bit: strict IEEE, numpy's order of operations) but finds the
-nearest vertex by searching a window of ``2 w + 1`` vertices around the last one, which is
-exact under a bound checked every time:
+nearest vertex by searching a window of ``2 w + 1`` vertices around the last one (a small window, then a
+larger one), which is exact under a bound checked every time:
 
 every vertex more than ``w/2`` indices from the window's best vertex ``j`` lies at least
 ``C`` (the track's *clearance* for that index gap, :func:`clearance`) from vertex ``j``, so
@@ -19,12 +19,18 @@ import numpy as np
 
 from rtcldl.kernels._jit import kernel
 
-#: Half-width of the search window (vertices); the built-in tracks' 0.5 cm spacing gives
-#: a clearance of about 6 cm, so the window suffices within about 3 cm of the line.
-WINDOW = 24
+#: Half-widths of the search windows (vertices), tried in turn: with the built-in tracks'
+#: 0.5 cm spacing their clearances are about 1.5 and 6 cm, so the small window certifies
+#: points within about 0.75 cm of the line, the large one within about 3 cm.
+WINDOWS = (6, 24)
 
 
-def clearance(points: np.ndarray, closed: bool, window: int = WINDOW) -> float:
+def clearances(points: np.ndarray, closed: bool, windows: tuple[int, ...] = WINDOWS) -> np.ndarray:
+    """:func:`clearance` for each window."""
+    return np.array([clearance(points, closed, w) for w in windows])
+
+
+def clearance(points: np.ndarray, closed: bool, window: int = WINDOWS[-1]) -> float:
     """Smallest distance between two vertices more than ``window // 2`` indices apart
     (around the loop for a closed track); ``inf`` if no such pair exists."""
     p = np.ascontiguousarray(points, dtype=np.float64)
@@ -46,37 +52,53 @@ def _clearance(p, closed, gap):
 
 
 @kernel
-def _nearest(pts, closed, window, clear, qx, qy, hint):
-    """Index of the nearest vertex to ``(qx, qy)``, searching from ``hint``."""
+def _window_nearest(pts, closed, window, clear, qx, qy, c):
+    """The nearest vertex if a window of ``window`` around ``c`` (recentred on its best
+    vertex up to 4 times) can certify it (``d < C / 2``), else -1."""
     n = pts.shape[0]
-    c = hint
-    if 2 * window + 1 < n:
-        for _ in range(n // window + 1):  # follow the best vertex while it drifts off-centre
-            best = np.inf
-            j = c
-            for k in range(-window, window + 1):
-                i = c + k
-                if closed:
-                    i = i % n
-                elif i < 0 or i >= n:
-                    continue
-                dx = pts[i, 0] - qx
-                dy = pts[i, 1] - qy
-                d2 = dx * dx + dy * dy
-                if d2 < best:
-                    best = d2
-                    j = i
-            off = abs(j - c)
-            if closed:
-                off = min(off, n - off)
-            if 2 * off <= window:
-                if 4.0 * best < clear * clear:  # d_j < C / 2: the window holds the nearest
-                    return j
-                break
-            c = j
+    if 2 * window + 1 >= n:
+        return -1
+    for _ in range(4):
+        best = np.inf
+        j = c
+        lo = c - window
+        hi = c + window + 1
+        if not closed:
+            lo = max(lo, 0)
+            hi = min(hi, n)
+        elif lo < 0:
+            lo += n
+            hi += n
+        i = lo
+        for _k in range(hi - lo):  # no modulo in the loop: it wraps by a compare
+            if i >= n:
+                i -= n
+            dx = pts[i, 0] - qx
+            dy = pts[i, 1] - qy
+            d2 = dx * dx + dy * dy
+            if d2 < best:
+                best = d2
+                j = i
+            i += 1
+        off = abs(j - c)
+        if closed:
+            off = min(off, n - off)
+        if 2 * off <= window:
+            return j if 4.0 * best < clear * clear else -1  # d_j < C / 2: certified
+        c = j
+    return -1
+
+
+@kernel
+def _nearest(pts, closed, windows, clears, qx, qy, hint):
+    """Index of the nearest vertex to ``(qx, qy)``: the windows in turn, then every vertex."""
+    for w in range(windows.shape[0]):
+        j = _window_nearest(pts, closed, windows[w], clears[w], qx, qy, hint)
+        if j >= 0:
+            return j
     best = np.inf
     j = 0
-    for i in range(n):
+    for i in range(pts.shape[0]):
         dx = pts[i, 0] - qx
         dy = pts[i, 1] - qy
         d2 = dx * dx + dy * dy
@@ -87,10 +109,14 @@ def _nearest(pts, closed, window, clear, qx, qy, hint):
 
 
 @kernel(strict=True)  # numpy's arithmetic in Track.locate, operation for operation
-def line_distance(pts, closed, window, clear, qx, qy, hint):
-    """``(distance, nearest vertex)`` of the point from the centreline (as ``Track.locate``)."""
+def line_distance(pts, closed, windows, clears, qx, qy, hint):
+    """``(distance, nearest vertex)`` of the point from the centreline (as ``Track.locate``).
+
+    ``windows`` (int64) are the search windows' half-widths, smallest first, ``clears``
+    their clearances (:func:`clearances`); ``hint`` the last nearest vertex.
+    """
     n = pts.shape[0]
-    idx = _nearest(pts, closed, window, clear, qx, qy, hint)
+    idx = _nearest(pts, closed, windows, clears, qx, qy, hint)
     best = np.inf
     for j0 in (idx - 1, idx):
         if closed:

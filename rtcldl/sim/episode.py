@@ -36,7 +36,7 @@ import numpy as np
 
 from rtcldl._checks import as_int
 from rtcldl.sim import _episode_kernel as K
-from rtcldl.sim._line_kernel import WINDOW, clearance
+from rtcldl.sim._line_kernel import WINDOWS, clearances
 from rtcldl.sim.controllers import PID
 from rtcldl.sim.world import _NOISE_BLOCK, World
 
@@ -114,12 +114,17 @@ def _params(world: World, learn: bool, pid: PID | None, record_every: int) -> np
     track = world.track
     par[K.PAR_AHEAD] = c.error_ahead
     par[K.PAR_CLOSED] = float(track.closed)
-    par[K.PAR_WINDOW] = WINDOW
-    clear = getattr(track, "_clearance", None)  # once per track (as Track.locate keeps its tree)
-    if clear is None:
-        clear = track._clearance = clearance(track.points, track.closed, WINDOW)
-    par[K.PAR_CLEAR] = clear
     return par
+
+
+_WINDOWS = np.array(WINDOWS, dtype=np.int64)
+
+
+def _clearances(track: Any) -> np.ndarray:
+    clear = getattr(track, "_clearances", None)  # once per track (as Track.locate keeps its tree)
+    if clear is None:
+        clear = track._clearances = clearances(track.points, track.closed, WINDOWS)
+    return clear
 
 
 def _weights_at(lstate: np.ndarray, llayout: np.ndarray, n_layers: int) -> np.ndarray:
@@ -197,13 +202,14 @@ def run_episode(world: World, learner: Any = None, steps: int = 5000, *, record_
     st = _start_state(world)
     sensed = world._out.copy()
     noise = _Noise(world)
+    clear = _clearances(world.track)
     stride = 1 if noise.on else 0
     t, why = 0, K.RUN_DONE
     while t < steps and why == K.RUN_DONE:
         t1 = min(steps, t + CHUNK)
         t, why = K.episode_run(world._img, world._local, world._par, noise.take(t1 - t), stride,
                                sensed, par, st, lstate, llayout, w_at, w0, w0_norm, trace, wd,
-                               wd_steps, t, t1, world.track.points)
+                               wd_steps, t, t1, world.track.points, _WINDOWS, clear)
     wall = time.perf_counter() - t_start
     if controller is not None:  # leave the PID as its own step() would have
         controller.integral = float(st[K.ST_PID_I])
