@@ -67,17 +67,77 @@ def weight_distance(lstate, w_at, w0, w0_norm, out):
     """
     o = 0
     for l in range(w_at.shape[0]):
-        a = w_at[l, 0]
+        m = w_at[l, 1]
+        w = lstate[w_at[l, 0]:w_at[l, 0] + m]  # slices: a loop LLVM vectorises
+        v = w0[o:o + m]
         s = 0.0
-        for i in range(w_at[l, 1]):
-            d = lstate[a + i] - w0[o + i]
+        for i in range(m):
+            d = w[i] - v[i]
             s += d * d
-        o += w_at[l, 1]
+        o += m
         dist = math.sqrt(s)
         out[l] = dist / w0_norm[l] if w0_norm[l] > 0 else dist
 
 
-@kernel(strict=True)  # IEEE arithmetic, as pymunk's and Python's: bit for bit the same trial
+# --- the loop's own arithmetic: strict IEEE (no fastmath flag), as Python and Chipmunk ----
+# Small helpers, so the loop itself keeps the package's flags: a small fastmath kernel
+# inlined into a strict caller lost its vectorisation (the weight distance: 25x slower,
+# measured), while a strict helper inlined into a fastmath caller keeps its exact
+# rounding (tested bit for bit against the pymunk world).
+@kernel(strict=True)
+def _pid(st, e, kp, ki, kd, dt):
+    """``PID.step``, term for term (its state in ``st``)."""
+    st[ST_PID_I] += e * dt
+    d = 0.0 if st[ST_PID_HAS] == 0.0 else (e - st[ST_PID_PREV]) / dt
+    st[ST_PID_PREV] = e
+    st[ST_PID_HAS] = 1.0
+    return kp * e + ki * st[ST_PID_I] + kd * d
+
+
+@kernel(strict=True)
+def _steer(v0, alpha, beta, r, a, learn):
+    """Wheel speeds ``V0 -/+ u`` with ``u = alpha r + beta A_P`` (``alpha r`` without a learner)."""
+    u = alpha * r + beta * a if learn else alpha * r
+    return v0 - u, v0 + u
+
+
+@kernel(strict=True)
+def _lag(w, c, gain):
+    """One tick of the first-order motor lag."""
+    return w + gain * (c - w)
+
+
+@kernel(strict=True)
+def _move(x, y, th, cth, sth, vl, vr, inv_b, dt):
+    """``KinematicDrive.drive``'s chord velocity, then pymunk's ``p += v dt``,
+    ``angle += omega dt``; returns the pose and the new heading's cos and sin."""
+    v = 0.5 * (vl + vr)
+    omega = (vr - vl) * inv_b
+    wdt = omega * dt
+    if abs(wdt) < 1e-9:
+        mid = th + 0.5 * wdt
+        vx = v * math.cos(mid)
+        vy = v * math.sin(mid)
+        th = th + wdt  # = th + omega * dt, the same rounding
+        c1 = math.cos(th)
+        s1 = math.sin(th)
+    else:
+        rad = v / omega / dt
+        th = th + wdt
+        s1 = math.sin(th)
+        c1 = math.cos(th)
+        vx = rad * (s1 - sth)
+        vy = rad * (cth - c1)
+    return x + vx * dt, y + vy * dt, th, c1, s1
+
+
+@kernel(strict=True)
+def _ahead(x, y, cth, sth, ahead):
+    """The point ``ahead`` cm in front of the axle (``metrics.sensor_midpoints``)."""
+    return x + ahead * cth, y + ahead * sth
+
+
+@kernel
 def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, llayout,
                 w_at, w0, w0_norm, trace, wd, wd_steps, t0, t1, line, windows, clears):
     """Run steps ``t0 .. t1-1`` of an episode (see the module docstring).
@@ -155,28 +215,18 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
     sth = math.sin(th)
     for t in range(t0, t1):
         e = sensed[OUT_E]
-        r = e
-        if pid:  # PID.step, term for term
-            st[ST_PID_I] += e * pid_dt
-            d = 0.0 if st[ST_PID_HAS] == 0.0 else (e - st[ST_PID_PREV]) / pid_dt
-            st[ST_PID_PREV] = e
-            st[ST_PID_HAS] = 1.0
-            r = kp * e + ki * st[ST_PID_I] + kd * d
+        r = _pid(st, e, kp, ki, kd, pid_dt) if pid else e
+        a = 0.0
         if learn:
             a = learner_tick(lstate, llayout, p, e)
             if not abs(a) <= _DBL_MAX:
                 _save(st, x, y, th, wl, wr, head, k, vertex)
                 return t, RUN_DIVERGED
-            u = alpha * r + beta * a
             if t % rec == rec - 1:
                 weight_distance(lstate, w_at, w0, w0_norm, wd[k])
                 wd_steps[k] = t
                 k += 1
-        else:
-            a = 0.0
-            u = alpha * r
-        vl = v0 - u
-        vr = v0 + u
+        vl, vr = _steer(v0, alpha, beta, r, a, learn)
         trace[TR_E, t] = e
         trace[TR_A, t] = a
         trace[TR_X, t] = x
@@ -185,8 +235,8 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
         trace[TR_VL, t] = vl
         trace[TR_VR, t] = vr
         # the metric: as sensor_midpoints + Track.locate after run_trial
-        ld, vertex = line_distance(line, closed, windows, clears, x + ahead * cth, y + ahead * sth,
-                                   vertex)
+        qx, qy = _ahead(x, y, cth, sth, ahead)
+        ld, vertex = line_distance(line, closed, windows, clears, qx, qy, vertex)
         trace[TR_LD, t] = ld
         # the actuator (World.step)
         if not (abs(vl) <= _DBL_MAX and abs(vr) <= _DBL_MAX):
@@ -207,32 +257,11 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
             if head == delay:
                 head = 0
         if lag != 1.0:
-            vl = wl + lag * (vl - wl)
-            vr = wr + lag * (vr - wr)
+            vl = _lag(wl, vl, lag)
+            vr = _lag(wr, vr, lag)
         wl = vl
         wr = vr
-        # the plant (KinematicDrive.drive, then pymunk's position update)
-        v = 0.5 * (vl + vr)
-        omega = (vr - vl) * inv_b
-        wdt = omega * dt
-        if abs(wdt) < 1e-9:
-            mid = th + 0.5 * wdt
-            vx = v * math.cos(mid)
-            vy = v * math.sin(mid)
-            th = th + wdt  # = th + omega * dt, the same rounding
-            cth = math.cos(th)
-            sth = math.sin(th)
-        else:
-            rad = v / omega / dt
-            th = th + wdt
-            s1 = math.sin(th)
-            c1 = math.cos(th)
-            vx = rad * (s1 - sth)
-            vy = rad * (cth - c1)
-            cth = c1
-            sth = s1
-        x = x + vx * dt
-        y = y + vy * dt
+        x, y, th, cth, sth = _move(x, y, th, cth, sth, vl, vr, inv_b, dt)
         # the sensors and the line-lost counter (World._sense)
         sense(img, local, spar, x, y, th, noise, (t - t0) * noise_row, sensed)
         if sensed[OUT_DARKEST] > see:
