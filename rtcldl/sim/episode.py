@@ -227,8 +227,8 @@ def run_episode(world: World, learner: Any = None, steps: int = 5000, *, record_
     return TrialResult(
         mode=mode, track=world.track.name, engine="njit", seed=world.seed,
         learning_rate=float(net.learning_rate[0]) if net is not None else 0.0, steps=int(steps),
-        error=tr[K.TR_E].copy(), action=tr[K.TR_A].copy(), pose=pose,
-        v_left=tr[K.TR_VL].copy(), v_right=tr[K.TR_VR].copy(), wd_steps=wd_steps[:k],
+        error=tr[K.TR_E], action=tr[K.TR_A], pose=pose,  # rows of the trace: no copies
+        v_left=tr[K.TR_VL], v_right=tr[K.TR_VR], wd_steps=wd_steps[:k],
         weight_distance=wd[:k], first_layer=net.weights[0] if net is not None else None,
         lost_line=why == K.RUN_LOST, diverged=why == K.RUN_DIVERGED, wall_time_s=wall,
-        line_distance=tr[K.TR_LD].copy(), success_distance=float(cfg.error_half_spacing))
+        line_distance=tr[K.TR_LD], success_distance=float(cfg.error_half_spacing))
