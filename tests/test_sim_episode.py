@@ -194,3 +194,46 @@ def test_line_distance_kernel_equals_track_locate(closed):
         idx[k] = hint
     np.testing.assert_array_equal(idx, want_idx)
     np.testing.assert_array_equal(got, want)
+
+
+def test_rtcldl_sim_engine_njit_gives_the_kinematic_summary(capsys):
+    import json
+
+    from rtcldl.cli import main
+
+    out = {}
+    for engine in ("kinematic", "njit"):
+        assert main(["sim", "--mode", "learn", "--steps", "400", "--seed", "2", "--engine", engine,
+                     "--json"]) == 0
+        out[engine] = json.loads(capsys.readouterr().out)
+    a, b = out["kinematic"], out["njit"]
+    assert b["engine"] == "njit"
+    for key in ("rms_error", "tail_rms_error", "line_distance_rms_cm", "reflex_rms_error",
+                "success_step", "lost_line", "steps_run"):
+        assert a[key] == b[key], key
+    # an option the kernel cannot run is an error message, not a traceback
+    assert main(["sim", "--engine", "njit", "--loop-response", "measured", "--steps", "50"]) == 1
+    assert "loop_response" in capsys.readouterr().err
+
+
+def test_reproduce_threads_the_engine_through_its_specs():
+    import dataclasses
+
+    from rtcldl.sim.reproduce import _run_job, full_plan, grid_jobs, plan_jobs, quick_plan
+    from rtcldl.sim.reproduce import Plan
+
+    plan = dataclasses.replace(full_plan(), engine="njit")
+    gains = {t: (1.0, 0.0, 0.0) for t in plan.tracks}
+    specs = [s for j in grid_jobs(plan) + plan_jobs(plan, gains) for s in j]
+    kinds = {(s.exp, s.engine) for s in specs}
+    assert ("lag", "kinematic") in kinds and ("gradient", "kinematic") in kinds  # no njit learner
+    assert all(s.engine == "njit" for s in specs if s.exp not in ("lag", "gradient"))
+    assert all(s.engine == "kinematic" for j in plan_jobs(quick_plan(), gains) for s in j)
+    with pytest.raises(ValueError, match="engine"):
+        Plan(engine="dynamic")
+    job = plan_jobs(dataclasses.replace(quick_plan(), steps=300, engine="njit"), gains)[0][:3]
+    recs = {e: _run_job(([dataclasses.replace(s, engine=e) for s in job], SimConfig(),
+                         LearnerConfig())) for e in ("kinematic", "njit")}
+    for a, b in zip(recs["kinematic"], recs["njit"]):
+        assert (a.rms, a.tail_rms, a.line_distance_rms_cm, a.success_step, a.steps_run) == \
+               (b.rms, b.tail_rms, b.line_distance_rms_cm, b.success_step, b.steps_run)
