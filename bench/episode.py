@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/episode.py [--repeats 7] [--steps 20000] [--json FILE]
+    python bench/episode.py [--repeats 7] [--steps 20000] [--profile] [--json FILE]
 
 Each repeat runs one trial on the default track and preset with the simulation net
 (8 x 5 filters -> [12, 6, 1], ``mode="learn"``, eta 1e-2) and a prebuilt world and
@@ -18,7 +18,10 @@ shows the learner's share), ``kernel`` (the compiled loop alone, noise pre-drawn
 ``noise`` (drawing the World's noise stream).  Medians over the repeats of wall-clock
 time and of this thread's CPU time (on a loaded machine the CPU time leaves out the
 time the thread waited for a core); nothing is asserted.
-:func:`measure` returns the same numbers for ``bench/run.py``.
+:func:`measure` returns the same numbers for ``bench/run.py``; ``--profile`` (:func:`profile`)
+breaks a step down: the learner's tick with and without learning, the filter bank alone,
+the sensors and the line distance alone on the same trajectory, the loop without a
+learner, the noise draw and the wrapper.
 """
 from __future__ import annotations
 
@@ -112,11 +115,119 @@ def measure(steps: int = 20000, repeats: int = 7, pymunk: bool = True) -> dict:
     return out
 
 
+def profile(steps: int = 20000, repeats: int = 7) -> dict:
+    """Where a step of the njit trial goes: CPU us per step of each part, timed alone on the
+    same trajectory and inputs (medians), and the shares derived from them."""
+    import math as _m
+
+    from rtcldl.kernels import bank_run, learner_tick
+    from rtcldl.kernels._jit import kernel
+    from rtcldl.sim import _kernels
+    from rtcldl.sim._line_kernel import line_distance
+    from rtcldl.sim.episode import _WINDOWS, _clearances
+
+    @kernel
+    def ticks(state, layout, P, E, out):  # the learner's tick as the episode calls it
+        for t in range(P.shape[0]):
+            out[t] = learner_tick(state, layout, P[t], E[t])
+
+    @kernel
+    def sensing(img, local, par, pose, noise, out):
+        s = 0.0
+        for t in range(pose.shape[0]):
+            s += _kernels.sense(img, local, par, pose[t, 0], pose[t, 1], pose[t, 2], noise, t, out)
+        return s
+
+    @kernel
+    def locating(pts, closed, windows, clears, pose, ahead, out):
+        h = 0
+        for t in range(pose.shape[0]):
+            out[t], h = line_distance(pts, closed, windows, clears,
+                                      pose[t, 0] + ahead * _m.cos(pose[t, 2]),
+                                      pose[t, 1] + ahead * _m.sin(pose[t, 2]), h)
+
+    cfg = SimConfig()
+    world = World(cfg, track="wavy", seed=0)
+    fresh = lambda: make_learner(cfg.n_predictors, 1e-2, 0, sim_config=cfg)  # noqa: E731
+    res = run_episode(world, fresh(), steps)
+    P = np.empty((steps, cfg.n_predictors))
+    rec = World(cfg, track="wavy", seed=0)
+    for t in range(steps):
+        P[t] = rec.place(*res.pose[t])[1]
+    E = res.error.copy()
+    noise = _Noise(world).take(steps)
+    clears = _clearances(world.track)
+    pts = world.track.points
+
+    def learner_part(learning: bool) -> float:
+        lrn = fresh()
+        lrn.learning = learning
+        st, ly = lrn.kernel_args
+        return _timed(ticks, st, ly, P, E, np.empty(steps))[1]
+
+    def bank_part() -> float:
+        bank = fresh().filterbank
+        st, ly = bank.kernel_args
+        return _timed(bank_run, st, ly, P, np.empty((steps, bank.n_outputs)))[1]
+
+    parts = {"episode kernel": lambda: _kernel_only(world, fresh(), steps),
+             "episode kernel, no learner": lambda: _reflex_kernel(world, steps),
+             "learner tick": lambda: learner_part(True),
+             "learner tick, learning off": lambda: learner_part(False),
+             "filter bank": bank_part,
+             "sensors": lambda: _timed(sensing, world._img, world._local, world._par, res.pose,
+                                       noise, world._out.copy())[1],
+             "line distance": lambda: _timed(locating, pts, world.track.closed, _WINDOWS, clears,
+                                             res.pose, cfg.error_ahead, np.empty(steps))[1],
+             "noise draw": lambda: _timed(_Noise(world).take, steps)[1],
+             "whole run_episode": lambda: _timed(run_episode, world, fresh(), steps)[1]}
+    for f in parts.values():
+        f()  # compile
+    times: dict[str, list[float]] = {k: [] for k in parts}
+    for _ in range(repeats):
+        for k, f in parts.items():
+            times[k].append(f())
+    us = {k: 1e6 * statistics.median(v) / steps for k, v in times.items()}
+    shares = {
+        "learn (back-propagation + update)": us["learner tick"] - us["learner tick, learning off"],
+        "forward pass (+ tick overhead)": us["learner tick, learning off"] - us["filter bank"],
+        "filter bank": us["filter bank"],
+        "sensors": us["sensors"],
+        "line distance": us["line distance"],
+        "plant, actuator, steering, trace": (us["episode kernel, no learner"] - us["sensors"]
+                                             - us["line distance"]),
+        "learner inside the loop, beyond its tick alone": (us["episode kernel"]
+                                                           - us["episode kernel, no learner"]
+                                                           - us["learner tick"]),
+        "noise draw": us["noise draw"],
+        "wrapper (arrays, result)": us["whole run_episode"] - us["episode kernel"] - us["noise draw"],
+    }
+    return {"cpu_us_per_step": us, "shares_us": shares, "steps": steps, "repeats": repeats}
+
+
+def _reflex_kernel(world: World, steps: int) -> float:
+    """CPU seconds of the compiled loop without a learner (noise pre-drawn)."""
+    from rtcldl.sim import _episode_kernel as K
+    from rtcldl.sim.episode import _WINDOWS, _clearances, _params, _start_state
+
+    par = _params(world, False, None, 10)
+    st, sensed = _start_state(world), world._out.copy()
+    noise = _Noise(world).take(steps)
+    trace = np.empty((K.N_TRACE, steps))
+    c0 = time.thread_time()
+    K.episode_run(world._img, world._local, world._par, noise, 1, sensed, par, st, np.zeros(1),
+                  np.zeros(1, dtype=np.int64), np.zeros((0, 2), dtype=np.int64), np.zeros(0),
+                  np.zeros(0), trace, np.zeros((0, 0)), np.zeros(0, dtype=np.int64), 0, steps,
+                  world.track.points, _WINDOWS, _clearances(world.track))
+    return time.thread_time() - c0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--profile", action="store_true", help="also break a step down into its parts")
     args = ap.parse_args()
     r = measure(args.steps, args.repeats)
     print(f"simulation throughput, simulation net, {args.steps} steps, median of {args.repeats}")
@@ -128,6 +239,14 @@ def main() -> None:
     best = r["wall_steps_per_s"]["njit"]
     print(f"njit / pymunk: {r['ratio_njit_over_pymunk']:.1f}x;  target {TARGET_STEPS_PER_S:,} steps/s "
           f"(wall): {'met' if best >= TARGET_STEPS_PER_S else 'MISSED'}")
+    if args.profile:
+        prof = profile(args.steps, args.repeats)
+        r["profile"] = prof
+        print("\nwhere a step goes (CPU us per step, each part timed alone, medians)")
+        print("| part | us/step |\n|---|---|")
+        for k, v in prof["shares_us"].items():
+            print(f"| {k} | {v:.3f} |")
+        print(f"| (sum: whole run_episode) | {prof['cpu_us_per_step']['whole run_episode']:.3f} |")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(r, fh, indent=1)

@@ -117,16 +117,17 @@ def line_distance(pts, closed, windows, clears, qx, qy, hint):
     """
     n = pts.shape[0]
     idx = _nearest(pts, closed, windows, clears, qx, qy, hint)
-    best = np.inf
-    for j0 in (idx - 1, idx):
-        if closed:
-            ia = j0 % n
-            ib = (j0 + 1) % n
-        else:
-            if j0 < 0 or j0 + 1 >= n:
-                continue
-            ia = j0
-            ib = j0 + 1
+    ex0 = ey0 = ex1 = ey1 = np.inf
+    for side in range(2):  # the segments (idx - 1, idx) and (idx, idx + 1)
+        ia = idx - 1 + side
+        ib = ia + 1
+        if closed:  # ia in [-1, n - 1]: Python's % without a division
+            if ia < 0:
+                ia += n
+            if ib >= n:
+                ib -= n
+        elif ia < 0 or ib >= n:
+            continue
         ax = pts[ia, 0]
         ay = pts[ia, 1]
         dx = pts[ib, 0] - ax
@@ -134,7 +135,17 @@ def line_distance(pts, closed, windows, clears, qx, qy, hint):
         dd = max(dx * dx + dy * dy, 1e-300)
         t = ((qx - ax) * dx + (qy - ay) * dy) / dd
         t = min(max(t, 0.0), 1.0)
-        dist = math.hypot(qx - ax - t * dx, qy - ay - t * dy)
-        if dist < best:
-            best = dist
-    return best, idx
+        if side == 0:
+            ex0 = qx - ax - t * dx
+            ey0 = qy - ay - t * dy
+        else:
+            ex1 = qx - ax - t * dx
+            ey1 = qy - ay - t * dy
+    # one hypot when the squared lengths are far apart (their order is then hypot's order)
+    s0 = ex0 * ex0 + ey0 * ey0
+    s1 = ex1 * ex1 + ey1 * ey1
+    if s0 < s1 * (1.0 - 1e-9):
+        return math.hypot(ex0, ey0), idx
+    if s1 < s0 * (1.0 - 1e-9):
+        return math.hypot(ex1, ey1), idx
+    return min(math.hypot(ex0, ey0), math.hypot(ex1, ey1)), idx
