@@ -17,6 +17,18 @@ from rtcldl.sim.trial import make_learner, run_trial, trial
 from rtcldl.sim.world import World
 
 TOL = 1e-9  # the issue's bound; the engines in fact agree bit for bit (asserted below)
+_RASTERS: dict = {}
+
+
+def _world(cfg, track="wavy", seed=0, engine="kinematic"):
+    """A World, re-using each (track, config)'s raster (drawing one costs ~0.2 s)."""
+    key = (track, cfg)
+    if key not in _RASTERS:
+        w = World(cfg, track=track, seed=seed, engine=engine)
+        _RASTERS[key] = (w.track, w.raster)
+        return w
+    tr, raster = _RASTERS[key]
+    return World(cfg, track=tr, seed=seed, engine=engine, raster=raster)
 
 
 def _pair(preset="default", mode="learn", steps=1000, seed=3, eta=1e-2, track="wavy",
@@ -25,7 +37,7 @@ def _pair(preset="default", mode="learn", steps=1000, seed=3, eta=1e-2, track="w
     cfg = SimConfig.preset(preset, **changes)
     out = []
     for run in (run_trial, run_episode):
-        world = World(cfg, track=track, seed=seed)
+        world = _world(cfg, track, seed)
         if start is not None:
             world.place(*world.track.start_pose(start))
         lrn = make_learner(cfg.n_predictors, eta, seed, lconfig) if mode in ("learn", "learn+pid") else None
@@ -104,9 +116,9 @@ def test_error_filter_and_frozen_learner_are_supported():
     out = []
     for run in (run_trial, run_episode):
         lrn = make_learner(cfg.n_predictors, 1e-2, 1, error_filter=sos)
-        out.append(run(World(cfg, seed=1), lrn, 400))
+        out.append(run(_world(cfg, seed=1), lrn, 400))
         lrn.learning = False
-        out.append(run(World(cfg, seed=2), lrn, 300))
+        out.append(run(_world(cfg, seed=2), lrn, 300))
     _same(out[0], out[2], tol=0.0)
     _same(out[1], out[3], tol=0.0)
     assert len(out[3].wd_steps) and np.all(np.diff(out[3].weight_distance, axis=0) == 0)
@@ -123,7 +135,7 @@ def test_trial_engine_njit_and_determinism():
 
 
 def test_the_world_is_left_as_it_was():
-    world = World(SimConfig(), seed=4)
+    world = _world(SimConfig(), seed=4)
     pose, rng = world.pose, world._rng.bit_generator.state
     row, e, p = world._noise_row, world.error, world.predictors.copy()
     r1 = run_episode(world, None, 3000)
@@ -138,12 +150,12 @@ def test_non_finite_wheel_speeds_are_refused_like_world_step():
     # a derivative gain this large overflows the steering at the first change of E
     for run in (run_trial, run_episode):
         with pytest.raises(ValueError, match="wheel speeds must be finite"):
-            run(World(SimConfig(), seed=0), None, 50, controller=PID(1.0, 0.0, 1e307, dt=0.05))
+            run(_world(SimConfig()), None, 50, controller=PID(1.0, 0.0, 1e307, dt=0.05))
 
 
 def test_bad_input_is_refused_and_nothing_changes():
     cfg = SimConfig()
-    world = World(cfg)
+    world = _world(cfg)
     lrn = make_learner(cfg.n_predictors, 1e-2, 0)
     state = lrn.kernel_args[0].copy()
     with pytest.raises(TypeError, match="world"):
@@ -157,7 +169,7 @@ def test_bad_input_is_refused_and_nothing_changes():
     with pytest.raises(TypeError, match="learner"):
         run_episode(world, object(), 10)
     with pytest.raises(ValueError, match="dynamic"):
-        run_episode(World(cfg, engine="dynamic"), lrn, 10)
+        run_episode(_world(cfg, engine="dynamic"), lrn, 10)
     with pytest.raises(ValueError, match="predictors"):
         run_episode(World(cfg.replace(rows=cfg.rows[:1])), lrn, 10)
     np.testing.assert_array_equal(lrn.kernel_args[0], state)
