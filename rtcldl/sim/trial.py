@@ -31,6 +31,7 @@ from rtcldl._checks import as_float, as_int
 from rtcldl.sim.config import LearnerConfig, SimConfig
 from rtcldl.sim.controllers import PID
 from rtcldl.sim.metrics import mean_abs, rms, sensor_midpoints, success_step, tail_rms
+from rtcldl.sim.track import BUILTIN_TRACKS
 from rtcldl.sim.world import TrackLike, World
 
 __all__ = ["TrialResult", "make_learner", "run_trial", "trial", "MODES", "TRIAL_ENGINES"]
@@ -86,6 +87,16 @@ def make_learner(n_predictors: int, learning_rate: float, seed: int,
                                         loop_response=loop_response, adjoint="incremental")
     return rtcldl.ClosedLoopLearner(bank, net, output_weights=None, error_filter=error_filter,
                                     lag=lc.lag)
+
+
+@functools.lru_cache(maxsize=16)
+def _builtin_parts(name: str, config: SimConfig) -> tuple[Any, Any]:
+    # a built-in track and its raster, once per process and config: drawing them costs
+    # ~0.5 s, a 5000-step trial on the njit engine ~0.05 s (sweeps call trial() many times)
+    from rtcldl.sim.track import Track
+
+    track = Track.builtin(name)
+    return track, track.rasterise(config)
 
 
 @functools.lru_cache(maxsize=8)
@@ -326,7 +337,15 @@ def trial(track: TrackLike = "wavy", mode: str = "learn", learning_rate: float =
     if engine not in TRIAL_ENGINES:
         raise ValueError(f"engine must be one of {TRIAL_ENGINES}, got {engine!r}")
     njit = engine == "njit"
-    world = World(config, track=track, engine="kinematic" if njit else engine, seed=seed)
+    body = "kinematic" if njit else engine
+    if isinstance(track, str) and track in BUILTIN_TRACKS:
+        cfg = SimConfig() if config is None else config
+        if not isinstance(cfg, SimConfig):
+            raise TypeError(f"config must be a SimConfig, got {type(cfg).__name__}")
+        tr, raster = _builtin_parts(track, cfg)
+        world = World(cfg, track=tr, engine=body, seed=seed, raster=raster)
+    else:
+        world = World(config, track=track, engine=body, seed=seed)
     learner = None
     if mode == "learn":
         learner = make_learner(world.config.n_predictors, learning_rate, seed, learner_config,
