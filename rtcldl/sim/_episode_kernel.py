@@ -16,6 +16,11 @@ does with a kinematic :class:`~rtcldl.sim.world.World`:
 6. sensors (:func:`rtcldl.sim._kernels.sense`, the World's own kernel) with a pre-drawn
    noise row, and the line-lost counter.
 
+The loop keeps the package's fastmath flags; its own arithmetic (PID, steering law, motor
+lag, plant, the point ahead of the axle) is in small ``kernel(strict=True)`` helpers with
+no fastmath flag, so it rounds as Python and Chipmunk do: the trial is the pymunk one bit
+for bit.
+
 Everything the loop carries between calls lives in ``st`` (the fields ``ST_*``), so a
 long episode runs in chunks (the noise of one chunk at a time).  The parameters are the
 fields ``PAR_*`` of ``par``.  Both are declared once, in :data:`STATE_FIELDS` and

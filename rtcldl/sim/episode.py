@@ -3,7 +3,8 @@
 :func:`run_episode` takes the same arguments as :func:`rtcldl.sim.trial.run_trial` and
 returns the same :class:`~rtcldl.sim.trial.TrialResult`, but runs the whole closed loop
 -- plant, actuator, sensors with their noise, line-lost counter, steering law, reflex or
-PID, the learner's tick and the weight-distance metric -- inside one njit function
+PID, the learner's tick and the metrics (line distance, weight distance) -- inside one
+njit function
 (:mod:`rtcldl.sim._episode_kernel`), which calls the learner's kernel
 (``rtcldl.kernels.learner_tick``) on the learner's own state arrays, as a user's own njit
 code would.
@@ -11,9 +12,11 @@ code would.
 It reproduces the kinematic pymunk world: the motion is the one pymunk integrates for the
 kinematic body (the velocity of the unicycle's chord, then ``p += v dt``,
 ``angle += omega dt``), and the noise is the World's own stream (the remaining rows of its
-current block, then blocks of the same size drawn from a copy of its generator).  Same
-seed, same trajectory and error: tested against the pymunk world (agreement to rounding;
-the compiled loop may fuse a multiply-add where Chipmunk rounds twice).
+current block, then blocks of the same size drawn from a copy of its generator).  The
+loop's own arithmetic is strict IEEE (``kernel(strict=True)`` helpers), so it rounds as
+Python and Chipmunk do: same seed, same trajectory, E, A_P, line distance, weights and
+end step, bit for bit (tested against the pymunk world).  Only the weight distance may
+differ in its last bit (``Network.weight_distance`` sums with NumPy's BLAS dot).
 
 The :class:`~rtcldl.sim.world.World` describes the start (config, track raster, pose,
 wheels, actuator FIFO, line counter, noise stream) and is left untouched: the episode runs
