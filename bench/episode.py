@@ -8,14 +8,13 @@ Each repeat runs one trial on the default track and preset with the simulation n
 (8 x 5 filters -> [12, 6, 1], ``mode="learn"``, eta 1e-2) and a prebuilt world and
 learner, as a study runs them, and times it end to end:
 
-* ``njit``:    :func:`rtcldl.sim.episode.run_episode` (noise draw + kernel + metrics),
+* ``njit``:    :func:`rtcldl.sim.episode.run_episode` (the whole compiled trial + its result),
 * ``pymunk``:  :func:`rtcldl.sim.trial.run_trial` on the kinematic pymunk world,
 
 interleaved in the same run; plus the parts of the njit trial: ``reflex`` (the same
 episode without a learner: plant, sensors, noise, metrics), ``learner`` (the learner's
 batch kernel ``learner_run`` on the same trial's predictors and errors: the peer that
-shows the learner's share), ``kernel`` (the compiled loop alone, noise pre-drawn) and
-``noise`` (drawing the World's noise stream).  Medians over the repeats of wall-clock
+shows the learner's share), and ``kernel`` (the compiled loop alone).  Medians over the repeats of wall-clock
 time and of this thread's CPU time (on a loaded machine the CPU time leaves out the
 time the thread waited for a core); nothing is asserted.
 :func:`measure` returns the same numbers for ``bench/run.py``; ``--profile`` (:func:`profile`)
@@ -33,7 +32,7 @@ import time
 import numpy as np
 
 from rtcldl.sim.config import SimConfig
-from rtcldl.sim.episode import _Noise, run_episode
+from rtcldl.sim.episode import _noise_source, run_episode
 from rtcldl.sim.trial import make_learner, run_trial
 from rtcldl.sim.world import World
 
@@ -42,7 +41,7 @@ TARGET_STEPS_PER_S = 500_000
 
 
 def _kernel_only(world: World, learner, steps: int) -> float:
-    """CPU seconds in the compiled loop alone (noise pre-drawn, results not assembled)."""
+    """CPU seconds in the compiled loop alone (results not assembled)."""
     from rtcldl.sim import _episode_kernel as K
     from rtcldl.sim.episode import _WINDOWS, _clearances, _params, _start_state, _weights_at
 
@@ -56,9 +55,9 @@ def _kernel_only(world: World, learner, steps: int) -> float:
     wds = np.zeros(steps // 10 + 1, dtype=np.int64)
     trace = np.empty((K.N_TRACE, steps))
     st, sensed = _start_state(world), world._out.copy()
-    noise = _Noise(world).take(steps)
+    left, rng, buf = _noise_source(world)
     c0 = time.thread_time()
-    K.episode_run(world._img, world._local, world._par, noise, 1, sensed, par, st, lstate,
+    K.episode_run(world._img, world._local, world._par, left, rng, buf, sensed, par, st, lstate,
                   llayout, w_at, w0, w0n, trace, wd, wds, 0, steps, world.track.points,
                   _WINDOWS, _clearances(world.track))
     return time.thread_time() - c0
@@ -87,7 +86,7 @@ def measure(steps: int = 20000, repeats: int = 7, pymunk: bool = True) -> dict:
     for t in range(steps):  # the predictors along the same trajectory
         P[t] = rec.place(*res.pose[t])[1]
     wall: dict[str, list[float]] = {k: [] for k in ("njit", "pymunk", "reflex", "learner")}
-    cpu: dict[str, list[float]] = {k: [] for k in ("njit", "pymunk", "reflex", "learner", "kernel", "noise")}
+    cpu: dict[str, list[float]] = {k: [] for k in ("njit", "pymunk", "reflex", "learner", "kernel")}
     for _ in range(repeats):
         rows = [("njit", run_episode, (world, fresh(), steps)),
                 ("reflex", run_episode, (world, None, steps))]
@@ -102,7 +101,6 @@ def measure(steps: int = 20000, repeats: int = 7, pymunk: bool = True) -> dict:
             cpu[name].append(c)
         world.reset()
         cpu["kernel"].append(_kernel_only(world, fresh(), steps))
-        cpu["noise"].append(_timed(_Noise(world).take, steps)[1])
     med_w = {k: statistics.median(v) for k, v in wall.items() if v}
     med_c = {k: statistics.median(v) for k, v in cpu.items() if v}
     out = {"steps": steps, "repeats": repeats, "lost_line": res.steps_run < steps,
@@ -123,6 +121,7 @@ def profile(steps: int = 20000, repeats: int = 7) -> dict:
     from rtcldl.kernels import bank_run, learner_tick
     from rtcldl.kernels._jit import kernel
     from rtcldl.sim import _kernels
+    from rtcldl.sim._episode_kernel import _noise
     from rtcldl.sim._line_kernel import line_distance
     from rtcldl.sim.episode import _WINDOWS, _clearances
 
@@ -155,7 +154,13 @@ def profile(steps: int = 20000, repeats: int = 7) -> dict:
     for t in range(steps):
         P[t] = rec.place(*res.pose[t])[1]
     E = res.error.copy()
-    noise = _Noise(world).take(steps)
+    noise = np.random.default_rng(0).normal(0.0, cfg.noise_std, (steps, world._local.shape[0]))
+
+    @kernel
+    def drawing(rng, std, gains, buf, steps):  # the episode's own noise draws
+        for _ in range(steps):
+            for i in range(gains.shape[0]):
+                buf[0, i] = _noise(rng, std, gains[i])
     clears = _clearances(world.track)
     pts = world.track.points
 
@@ -179,7 +184,9 @@ def profile(steps: int = 20000, repeats: int = 7) -> dict:
                                        noise, world._out.copy())[1],
              "line distance": lambda: _timed(locating, pts, world.track.closed, _WINDOWS, clears,
                                              res.pose, cfg.error_ahead, np.empty(steps))[1],
-             "noise draw": lambda: _timed(_Noise(world).take, steps)[1],
+             "noise draw": lambda: _timed(drawing, np.random.default_rng(0), cfg.noise_std,
+                                          world._local[:, 2].copy(),
+                                          np.zeros((1, world._local.shape[0])), steps)[1],
              "whole run_episode": lambda: _timed(run_episode, world, fresh(), steps)[1]}
     for f in parts.values():
         f()  # compile
@@ -195,27 +202,27 @@ def profile(steps: int = 20000, repeats: int = 7) -> dict:
         "sensors": us["sensors"],
         "line distance": us["line distance"],
         "plant, actuator, steering, trace": (us["episode kernel, no learner"] - us["sensors"]
-                                             - us["line distance"]),
+                                             - us["line distance"] - us["noise draw"]),
         "learner inside the loop, beyond its tick alone": (us["episode kernel"]
                                                            - us["episode kernel, no learner"]
                                                            - us["learner tick"]),
         "noise draw": us["noise draw"],
-        "wrapper (arrays, result)": us["whole run_episode"] - us["episode kernel"] - us["noise draw"],
+        "wrapper (arrays, result)": us["whole run_episode"] - us["episode kernel"],
     }
     return {"cpu_us_per_step": us, "shares_us": shares, "steps": steps, "repeats": repeats}
 
 
 def _reflex_kernel(world: World, steps: int) -> float:
-    """CPU seconds of the compiled loop without a learner (noise pre-drawn)."""
+    """CPU seconds of the compiled loop without a learner."""
     from rtcldl.sim import _episode_kernel as K
     from rtcldl.sim.episode import _WINDOWS, _clearances, _params, _start_state
 
     par = _params(world, False, None, 10)
     st, sensed = _start_state(world), world._out.copy()
-    noise = _Noise(world).take(steps)
+    left, rng, buf = _noise_source(world)
     trace = np.empty((K.N_TRACE, steps))
     c0 = time.thread_time()
-    K.episode_run(world._img, world._local, world._par, noise, 1, sensed, par, st, np.zeros(1),
+    K.episode_run(world._img, world._local, world._par, left, rng, buf, sensed, par, st, np.zeros(1),
                   np.zeros(1, dtype=np.int64), np.zeros((0, 2), dtype=np.int64), np.zeros(0),
                   np.zeros(0), trace, np.zeros((0, 0)), np.zeros(0, dtype=np.int64), 0, steps,
                   world.track.points, _WINDOWS, _clearances(world.track))
@@ -232,7 +239,7 @@ def main() -> None:
     r = measure(args.steps, args.repeats)
     print(f"simulation throughput, simulation net, {args.steps} steps, median of {args.repeats}")
     print("| row | steps/s (wall) | steps/s (CPU) | CPU us/step |\n|---|---|---|---|")
-    for k in ("njit", "pymunk", "reflex", "learner", "kernel", "noise"):
+    for k in ("njit", "pymunk", "reflex", "learner", "kernel"):
         w = r["wall_steps_per_s"].get(k)
         print(f"| {k} | {'' if w is None else f'{w:,.0f}'} | {r['cpu_steps_per_s'][k]:,.0f} | "
               f"{r['cpu_us_per_step'][k]:.3f} |")

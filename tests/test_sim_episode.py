@@ -9,7 +9,6 @@ import math
 import numpy as np
 import pytest
 
-from rtcldl.sim import episode
 from rtcldl.sim.config import LearnerConfig, SimConfig
 from rtcldl.sim.controllers import PID
 from rtcldl.sim.episode import run_episode
@@ -78,10 +77,9 @@ def test_same_trial_as_the_pymunk_world(preset, mode):
         assert pa.integral == pb.integral and pa._prev == pb._prev
 
 
-def test_learning_with_the_pid_reflex_and_a_placed_start_across_chunks(monkeypatch):
-    # 2300 steps cross the World's first noise block (2048 rows); CHUNK = 700 splits the
-    # kernel calls off the block boundary; the start is placed as reproduce places it
-    monkeypatch.setattr(episode, "CHUNK", 700)
+def test_learning_with_the_pid_reflex_and_a_placed_start_across_noise_blocks():
+    # the start is placed as reproduce places it (the World has used 2 rows of its first
+    # noise block); 2300 steps use the block's 2046 other rows, then the kernel's own draws
     (a, la, _), (b, lb, _) = _pair("paper", "learn+pid", steps=2300, start=0.3, ki=3.0)
     assert a.steps_run == 2300
     _same(a, b, tol=0.0)
@@ -90,8 +88,8 @@ def test_learning_with_the_pid_reflex_and_a_placed_start_across_chunks(monkeypat
 
 
 def test_a_lost_line_ends_at_the_same_step():
-    # a weak reflex cannot hold wavy's first bend
-    (a, _, _), (b, _, _) = _pair("default", "reflex", steps=1000, alpha=20.0)
+    # a weak reflex cannot hold wavy's first bend (and, for once, no sensor noise)
+    (a, _, _), (b, _, _) = _pair("default", "reflex", steps=1000, alpha=20.0, noise_std=0.0)
     assert a.lost_line and b.lost_line
     assert a.steps_run == b.steps_run < 1000
     _same(a, b, tol=0.0)

@@ -13,16 +13,17 @@ does with a kinematic :class:`~rtcldl.sim.world.World`:
 5. plant: pymunk's step of a kinematic body given the velocity of the unicycle's chord
    (``p += v dt``, ``angle += omega dt``: ``cpBodyUpdatePosition``; a kinematic body skips
    the velocity integration), the chord computed as ``KinematicDrive.drive`` does;
-6. sensors (:func:`rtcldl.sim._kernels.sense`, the World's own kernel) with a pre-drawn
-   noise row, and the line-lost counter.
+6. sensors (:func:`rtcldl.sim._kernels.sense`, the World's own kernel) with the World's
+   noise stream (the rows it has drawn already, then draws from a copy of its generator:
+   numba's ``Generator.normal`` gives NumPy's numbers), and the line-lost counter.
 
 The loop keeps the package's fastmath flags; its own arithmetic (PID, steering law, motor
 lag, plant, the point ahead of the axle) is in small ``kernel(strict=True)`` helpers with
 no fastmath flag, so it rounds as Python and Chipmunk do: the trial is the pymunk one bit
 for bit.
 
-Everything the loop carries between calls lives in ``st`` (the fields ``ST_*``), so a
-long episode runs in chunks (the noise of one chunk at a time).  The parameters are the
+Everything the loop carries between calls lives in ``st`` (the fields ``ST_*``), so an
+episode can also run in several calls.  The parameters are the
 fields ``PAR_*`` of ``par``.  Both are declared once, in :data:`STATE_FIELDS` and
 :data:`PARAM_FIELDS`; the FIFO of ``2 * delay`` speeds follows the named state fields.
 """
@@ -42,14 +43,14 @@ STATE_FIELDS = ("x", "y", "theta", "wheel_left", "wheel_right", "steps_without_l
 #: Parameters of one episode (copied from SimConfig, the PID and the trial's options).
 PARAM_FIELDS = ("dt", "v0", "alpha", "beta", "inv_wheel_base", "speed_limit", "lag_gain",
                 "line_threshold", "patience", "delay", "learn", "pid", "kp", "ki", "kd",
-                "pid_dt", "record_every", "error_ahead", "closed")
+                "pid_dt", "record_every", "error_ahead", "closed", "noise_std")
 
 (ST_X, ST_Y, ST_THETA, ST_WL, ST_WR, ST_LINE, ST_PID_I, ST_PID_PREV, ST_PID_HAS, ST_HEAD,
  ST_NWD, ST_VERTEX) = range(len(STATE_FIELDS))
 ST_FIFO = len(STATE_FIELDS)
 (PAR_DT, PAR_V0, PAR_ALPHA, PAR_BETA, PAR_INVB, PAR_LIM, PAR_LAG, PAR_SEE, PAR_PATIENCE,
  PAR_DELAY, PAR_LEARN, PAR_PID, PAR_KP, PAR_KI, PAR_KD, PAR_PID_DT, PAR_REC, PAR_AHEAD,
- PAR_CLOSED) = range(len(PARAM_FIELDS))
+ PAR_CLOSED, PAR_NOISE) = range(len(PARAM_FIELDS))
 
 #: Trace rows (``trace[TR_*, t]``): E, A_P, pose, wheel speeds, line distance of the
 #: error sensors' midpoint (``Track.locate(sensor_midpoints(pose, error_ahead))``).
@@ -137,13 +138,19 @@ def _move(x, y, th, cth, sth, vl, vr, inv_b, dt):
 
 
 @kernel(strict=True)
+def _noise(rng, std, gain):
+    """One noise value as the World draws it: ``normal(0, std)``, then times the sensor's gain."""
+    return rng.normal(0.0, std) * gain
+
+
+@kernel(strict=True)
 def _ahead(x, y, cth, sth, ahead):
     """The point ``ahead`` cm in front of the axle (``metrics.sensor_midpoints``)."""
     return x + ahead * cth, y + ahead * sth
 
 
 @kernel
-def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, llayout,
+def episode_run(img, local, spar, left, rng, buf, sensed, par, st, lstate, llayout,
                 w_at, w0, w0_norm, trace, wd, wd_steps, t0, t1, line, windows, clears):
     """Run steps ``t0 .. t1-1`` of an episode (see the module docstring).
 
@@ -152,9 +159,13 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
     img, local, spar :
         The World's sensor raster, sensor table and ``[x0, y0, px_per_cm]``
         (arguments of :func:`rtcldl.sim._kernels.sense`).
-    noise : (rows, n_sensors) float64
-        Sensor noise; the reading after the move of step ``t`` adds row ``(t - t0) * noise_row``
-        (``noise_row`` 1, or 0 with a single row of zeros: no noise).
+    left : (k, n_sensors) float64
+        Noise rows the World has drawn and not used yet: the readings after the moves of
+        steps ``t0 .. t0+k-1`` add them; later readings draw their row from ``rng``.
+    rng : numpy.random.Generator
+        A copy of the World's generator (advanced by the draws).
+    buf : (1, n_sensors) float64
+        Scratch row for the drawn noise (zeros, and left so, when ``noise_std`` is 0).
     sensed : float64
         The sensor buffer of ``sense``: holds ``E_t0`` and ``P_t0`` on entry, the last reading on return.
     par, st : float64
@@ -205,6 +216,8 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
     rec = int(par[PAR_REC])
     ahead = par[PAR_AHEAD]
     closed = par[PAR_CLOSED] != 0.0
+    std = par[PAR_NOISE]
+    n_left = left.shape[0]
     vertex = int(st[ST_VERTEX])
     n = local.shape[0]
     p = sensed[OUT_READINGS + n:]  # the predictors: a view into the sensor buffer
@@ -268,7 +281,13 @@ def episode_run(img, local, spar, noise, noise_row, sensed, par, st, lstate, lla
         wr = vr
         x, y, th, cth, sth = _move(x, y, th, cth, sth, vl, vr, inv_b, dt)
         # the sensors and the line-lost counter (World._sense)
-        sense(img, local, spar, x, y, th, noise, (t - t0) * noise_row, sensed)
+        if std > 0.0 and t - t0 < n_left:
+            sense(img, local, spar, x, y, th, left, t - t0, sensed)
+        else:
+            if std > 0.0:
+                for i in range(n):
+                    buf[0, i] = _noise(rng, std, local[i, 2])
+            sense(img, local, spar, x, y, th, buf, 0, sensed)
         if sensed[OUT_DARKEST] > see:
             st[ST_LINE] = 0.0
         else:

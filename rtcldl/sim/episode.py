@@ -12,7 +12,9 @@ code would.
 It reproduces the kinematic pymunk world: the motion is the one pymunk integrates for the
 kinematic body (the velocity of the unicycle's chord, then ``p += v dt``,
 ``angle += omega dt``), and the noise is the World's own stream (the remaining rows of its
-current block, then blocks of the same size drawn from a copy of its generator).  The
+current block, then draws from a copy of its generator inside the kernel: numba's
+``Generator.normal`` gives NumPy's numbers, and one draw of a block is the same stream as
+row-by-row draws).  The
 loop's own arithmetic is strict IEEE (``kernel(strict=True)`` helpers), so it rounds as
 Python and Chipmunk do: same seed, same trajectory, E, A_P, line distance, weights and
 end step, bit for bit (tested against the pymunk world).  Only the weight distance may
@@ -43,43 +45,15 @@ from rtcldl.sim._line_kernel import WINDOWS, clearances
 from rtcldl.sim.controllers import PID
 from rtcldl.sim.world import _NOISE_BLOCK, World
 
-__all__ = ["run_episode", "CHUNK"]
+__all__ = ["run_episode"]
 
-#: Steps per kernel call: the noise of one chunk is drawn at a time (16 blocks: 2.4 MB).
-CHUNK = 16 * _NOISE_BLOCK
-
-
-class _Noise:
-    """The World's noise rows from its current position on, drawn as the World draws them."""
-
-    def __init__(self, world: World) -> None:
-        cfg = world.config
-        self.on = cfg.noise_std > 0
-        self.std = cfg.noise_std
-        self.gain = world._local[:, 2]
-        self.rng = copy.deepcopy(world._rng)  # the world's own generator stays where it is
-        self.left = world._noise[world._noise_row:] if world._noise_row < _NOISE_BLOCK else None
-        self.zero = np.zeros((1, world._local.shape[0]))
-
-    def take(self, m: int) -> np.ndarray:
-        """The next ``m`` rows (one row of zeros without noise)."""
-        if not self.on:
-            return self.zero
-        parts = []
-        have = 0
-        if self.left is not None:
-            parts.append(self.left[:m])
-            have = len(parts[0])
-            self.left = self.left[m:] if len(self.left) > m else None
-        if have < m:
-            nb = -(-(m - have) // _NOISE_BLOCK)
-            # one draw of nb blocks is the stream of nb draws of one block (same generator)
-            new = self.rng.normal(0.0, self.std, (nb * _NOISE_BLOCK, self.gain.shape[0]))
-            new *= self.gain
-            parts.append(new[:m - have])
-            if m - have < len(new):
-                self.left = new[m - have:]
-        return np.ascontiguousarray(parts[0] if len(parts) == 1 else np.concatenate(parts))
+def _noise_source(world: World) -> tuple[np.ndarray, np.random.Generator, np.ndarray]:
+    """The World's noise stream from its current position: the rows it has drawn and not
+    used, a copy of its generator (the world's own stays where it is) and a scratch row."""
+    n = world._local.shape[0]
+    on = world.config.noise_std > 0 and world._noise_row < _NOISE_BLOCK
+    left = np.ascontiguousarray(world._noise[world._noise_row:]) if on else np.zeros((0, n))
+    return left, copy.deepcopy(world._rng), np.zeros((1, n))
 
 
 def _learner_args(learner: Any) -> tuple[np.ndarray, np.ndarray, Any]:
@@ -117,6 +91,7 @@ def _params(world: World, learn: bool, pid: PID | None, record_every: int) -> np
     track = world.track
     par[K.PAR_AHEAD] = c.error_ahead
     par[K.PAR_CLOSED] = float(track.closed)
+    par[K.PAR_NOISE] = c.noise_std
     return par
 
 
@@ -204,15 +179,11 @@ def run_episode(world: World, learner: Any = None, steps: int = 5000, *, record_
     trace = np.empty((K.N_TRACE, steps))
     st = _start_state(world)
     sensed = world._out.copy()
-    noise = _Noise(world)
+    left, rng, buf = _noise_source(world)
     clear = _clearances(world.track)
-    stride = 1 if noise.on else 0
-    t, why = 0, K.RUN_DONE
-    while t < steps and why == K.RUN_DONE:
-        t1 = min(steps, t + CHUNK)
-        t, why = K.episode_run(world._img, world._local, world._par, noise.take(t1 - t), stride,
-                               sensed, par, st, lstate, llayout, w_at, w0, w0_norm, trace, wd,
-                               wd_steps, t, t1, world.track.points, _WINDOWS, clear)
+    t, why = K.episode_run(world._img, world._local, world._par, left, rng, buf, sensed, par, st,
+                           lstate, llayout, w_at, w0, w0_norm, trace, wd, wd_steps, 0, steps,
+                           world.track.points, _WINDOWS, clear)
     wall = time.perf_counter() - t_start
     if controller is not None:  # leave the PID as its own step() would have
         controller.integral = float(st[K.ST_PID_I])
