@@ -306,10 +306,9 @@ def best_pid(records: list[TrialRecord], config: SimConfig) -> dict[str, tuple[f
 def _warm_up(config: SimConfig, lconfig: LearnerConfig) -> None:
     """Compile (or load) every numba kernel once here, so the workers find a warm cache."""
     from rtcldl.sim.track import Track
+    from rtcldl.sim.episode import run_episode
     from rtcldl.sim.trial import make_learner, run_trial
     from rtcldl.sim.world import World
-
-    from rtcldl.sim.episode import run_episode
 
     world = World(config, track=Track.straight(200.0))
     run_trial(world, make_learner(config.n_predictors, 1e-3, 0, lconfig, sim_config=config), 3,
