@@ -305,8 +305,8 @@ def best_pid(records: list[TrialRecord], config: SimConfig) -> dict[str, tuple[f
 
 def _warm_up(config: SimConfig, lconfig: LearnerConfig) -> None:
     """Compile (or load) every numba kernel once here, so the workers find a warm cache."""
-    from rtcldl.sim.track import Track
     from rtcldl.sim.episode import run_episode
+    from rtcldl.sim.track import Track
     from rtcldl.sim.trial import make_learner, run_trial
     from rtcldl.sim.world import World
 
