@@ -31,11 +31,14 @@ from rtcldl._checks import as_float, as_int
 from rtcldl.sim.config import LearnerConfig, SimConfig
 from rtcldl.sim.controllers import PID
 from rtcldl.sim.metrics import mean_abs, rms, sensor_midpoints, success_step, tail_rms
+from rtcldl.sim.track import BUILTIN_TRACKS
 from rtcldl.sim.world import TrackLike, World
 
-__all__ = ["TrialResult", "make_learner", "run_trial", "trial", "MODES"]
+__all__ = ["TrialResult", "make_learner", "run_trial", "trial", "MODES", "TRIAL_ENGINES"]
 
 MODES = ("reflex", "learn", "pid")
+#: ``trial(engine=...)``: the World's bodies, and the whole-episode kernel.
+TRIAL_ENGINES = ("kinematic", "dynamic", "njit")
 
 
 def make_learner(n_predictors: int, learning_rate: float, seed: int,
@@ -84,6 +87,16 @@ def make_learner(n_predictors: int, learning_rate: float, seed: int,
                                         loop_response=loop_response, adjoint="incremental")
     return rtcldl.ClosedLoopLearner(bank, net, output_weights=None, error_filter=error_filter,
                                     lag=lc.lag)
+
+
+@functools.lru_cache(maxsize=16)
+def _builtin_parts(name: str, config: SimConfig) -> tuple[Any, Any]:
+    # a built-in track and its raster, once per process and config: drawing them costs
+    # ~0.5 s, a 5000-step trial on the njit engine ~0.05 s (sweeps call trial() many times)
+    from rtcldl.sim.track import Track
+
+    track = Track.builtin(name)
+    return track, track.rasterise(config)
 
 
 @functools.lru_cache(maxsize=8)
@@ -315,16 +328,33 @@ def trial(track: TrackLike = "wavy", mode: str = "learn", learning_rate: float =
     ``kp, ki, kd`` for ``mode="pid"``) and run one trial.
 
     The seed sets both the world's noise generator and the network's initial weights.
+    ``engine`` is a body of :data:`rtcldl.sim.body.ENGINES` (``"kinematic"``, ``"dynamic"``)
+    stepped from Python, or ``"njit"``: the whole episode in one compiled kernel
+    (:func:`rtcldl.sim.episode.run_episode`, the kinematic trial bit for bit).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    world = World(config, track=track, engine=engine, seed=seed)
+    if engine not in TRIAL_ENGINES:
+        raise ValueError(f"engine must be one of {TRIAL_ENGINES}, got {engine!r}")
+    njit = engine == "njit"
+    body = "kinematic" if njit else engine
+    if isinstance(track, str) and track in BUILTIN_TRACKS:
+        cfg = SimConfig() if config is None else config
+        if not isinstance(cfg, SimConfig):
+            raise TypeError(f"config must be a SimConfig, got {type(cfg).__name__}")
+        tr, raster = _builtin_parts(track, cfg)
+        world = World(cfg, track=tr, engine=body, seed=seed, raster=raster)
+    else:
+        world = World(config, track=track, engine=body, seed=seed)
     learner = None
     if mode == "learn":
         learner = make_learner(world.config.n_predictors, learning_rate, seed, learner_config,
                                sim_config=world.config)
     pid = PID(kp, ki, kd, dt=world.config.dt) if mode == "pid" else None
-    res = run_trial(world, learner, steps, record_every=record_every, mode=mode, controller=pid)
+    run = run_trial
+    if njit:
+        from rtcldl.sim.episode import run_episode as run
+    res = run(world, learner, steps, record_every=record_every, mode=mode, controller=pid)
     if mode != "learn":
         res.learning_rate = 0.0
     return res
