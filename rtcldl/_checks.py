@@ -14,7 +14,7 @@ import numpy as np
 
 F64 = np.dtype(np.float64)
 
-#: The one finiteness test of Python code (kernels use ``rtcldl.kernels._finite.isfinite``,
+#: The one finiteness test of Python code (kernels use ``rtcldl.kernels._intrinsics.isfinite``,
 #: which survives the fastmath flags).  False for NaN and +-inf.
 isfinite = math.isfinite
 

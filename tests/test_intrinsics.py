@@ -1,4 +1,5 @@
-"""The intrinsic layer tested directly: borrowed views, masked vector loads/stores, pow2.
+"""The fenced layer (``rtcldl.kernels._intrinsics``) tested directly: borrowed views, masked
+vector loads/stores, pow2.
 
 Each contract is checked against whatever implementation is active: the LLVM
 intrinsics (default), their scalar twins (``RTCLDL_SIMD=0``), or plain Python
@@ -15,10 +16,9 @@ import numba
 import numpy as np
 import pytest
 
-from rtcldl.kernels import _jit, _simd
-from rtcldl.kernels._bits import pow2
+from rtcldl.kernels import _intrinsics, _jit
+from rtcldl.kernels._intrinsics import pow2, view1d, view2d
 from rtcldl.kernels._jit import kernel
-from rtcldl.kernels._views import view1d, view2d
 
 JIT = not numba.config.DISABLE_JIT
 
@@ -92,17 +92,17 @@ def test_view1d_of_an_int64_layout():
 
 
 # --- masked vector loads and stores ---------------------------------------------------
-vector = pytest.mark.skipif(JIT and not _simd.ENABLED,
+vector = pytest.mark.skipif(JIT and not _intrinsics.VECTOR,
                             reason="vector intrinsics switched off (RTCLDL_SIMD)")
 
 
 @kernel
 def _load_store(src, off, n, dst, doff):
-    v = _simd.vload(src, off, n)
-    _simd.vstore(dst, doff, n, _simd.vfma(v, _simd.vsplat(2.0), _simd.vsplat(1.0)))
+    v = _intrinsics.vload(src, off, n)
+    _intrinsics.vstore(dst, doff, n, _intrinsics.vfma(v, _intrinsics.vsplat(2.0), _intrinsics.vsplat(1.0)))
     # every lane, including those >= n (which must have loaded as 0)
-    full = np.empty(_simd.WIDTH)
-    _simd.vstore(full, 0, _simd.WIDTH, v)
+    full = np.empty(_intrinsics.WIDTH)
+    _intrinsics.vstore(full, 0, _intrinsics.WIDTH, v)
     return full
 
 
@@ -112,11 +112,11 @@ def _load_store(src, off, n, dst, doff):
 def test_masked_load_and_store_touch_only_n_elements(n, end):
     size = 9
     src = np.arange(1.0, size + 1.0)
-    k = min(n, _simd.WIDTH)
+    k = min(n, _intrinsics.WIDTH)
     off = 0 if end == "start" else size - k   # flush with either end of the array
     dst = np.full(size, -5.0)
     lanes = _load_store(src, off, n, dst, off)
-    want_lanes = np.zeros(_simd.WIDTH)
+    want_lanes = np.zeros(_intrinsics.WIDTH)
     want_lanes[:k] = src[off:off + k]
     np.testing.assert_array_equal(lanes, want_lanes)       # lanes >= n read as 0
     want = np.full(size, -5.0)
@@ -136,9 +136,10 @@ def test_masked_ops_on_a_2d_array_count_flat_elements():
 
 @kernel
 def _fma(a, b, c):
-    out = np.empty(_simd.WIDTH)
-    _simd.vstore(out, 0, _simd.WIDTH, _simd.vfma(_simd.vload(a, 0, 8), _simd.vload(b, 0, 8),
-                                                 _simd.vload(c, 0, 8)))
+    out = np.empty(_intrinsics.WIDTH)
+    v = _intrinsics.vfma(_intrinsics.vload(a, 0, 8), _intrinsics.vload(b, 0, 8),
+                         _intrinsics.vload(c, 0, 8))
+    _intrinsics.vstore(out, 0, _intrinsics.WIDTH, v)
     return out
 
 
@@ -182,13 +183,12 @@ def test_switch_rejects_unknown_names():
 
 @pytest.mark.skipif(not JIT, reason="checks the compiled kernels")
 def test_switch_off_routes_to_scalar_twins_in_a_fresh_interpreter(tmp_path):
-    code = ("from rtcldl.kernels import _jit, _simd, dense, _views;"
-            "print(sorted(_jit.INTRINSICS), _simd.ENABLED,"
-            " dense.backprop_update_c.py_func.__doc__.startswith('``backprop_update`` (``RTCLDL'),"
-            " type(_views.view1d).__name__)")
+    code = ("from rtcldl.kernels import _jit, _intrinsics as I;"
+            "print(sorted(_jit.INTRINSICS), I.VECTOR, I.backprop_pass_c is I.backprop_pass,"
+            " type(I.view1d).__name__, type(I.pow2).__name__)")
     # its own numba cache: the switch is part of the cache stamp, and flipping the shared
     # cache's stamp would make the next run recompile everything
     env = dict(os.environ, RTCLDL_SIMD="0", NUMBA_CACHE_DIR=str(tmp_path))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True).stdout.split()
-    assert out == ["[]", "False", "True", "CPUDispatcher"]
+    assert out == ["[]", "False", "True", "CPUDispatcher", "CPUDispatcher"]

@@ -61,7 +61,7 @@ def test_activate_matches_naive(name):
         assert K.activate(code, -np.inf) == -lim and K.activate(code, np.inf) == lim
         assert K.activate(code, -1e308) == -lim and K.activate(code, 1e308) == lim
     if name == "tanh":
-        # rtcldl's own vectorisable tanh (kernels/activations.py): within 3 ulp of numpy's.
+        # rtcldl's own vectorisable tanh (kernels/_intrinsics.py): within 3 ulp of numpy's.
         assert ulp_diff(got, want) <= 3.0
     elif name == "sigmoid_centered":
         # exp may differ from NumPy's by an ulp (fastmath "afn"), and the subtraction of 0.5
@@ -331,7 +331,7 @@ def test_fastmath_flags_keep_nan_inf_semantics():
 
 
 def test_tanh_dense_grid_within_3_ulp_and_exact_special_values():
-    from rtcldl.kernels.activations import tanh_
+    from rtcldl.kernels._intrinsics import tanh_
     x = np.concatenate([np.linspace(-30, 30, 60001), np.logspace(-300, 1.5, 3000),
                         -np.logspace(-300, 1.5, 3000), [-9.5301, 1e-320, 22.0, 44.0, 1e300]])
     got = np.array([tanh_(v) for v in x])

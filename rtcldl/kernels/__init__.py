@@ -31,19 +31,7 @@ from pathlib import Path as _Path
 
 from . import _cachestamp, layout
 from ._jit import FASTMATH, INTRINSICS, kernel
-from .activations import activate, activate_derivative
-from .dense import (
-    backprop_deltas,
-    backprop_update,
-    bias_update,
-    dense_forward,
-    dense_update,
-    local_deltas,
-    local_update,
-    output_deltas,
-)
-from .filterbank import bank_output, bank_run, bank_step, delay_bank_step, sos_bank_step
-from .learn import network_learn, network_run
+from .filterbank import bank_output, bank_run, bank_step
 from .learner import (
     learner_check,
     learner_parts,
@@ -51,9 +39,24 @@ from .learner import (
     learner_status,
     learner_tick,
     learner_tick_vec,
+)
+from .netapi import layer_views, network_forward, network_learn, network_output, network_run
+from .network import network_apply, network_propagate
+from .primitives import (
+    activate,
+    activate_derivative,
+    backprop_deltas,
+    backprop_update,
+    bias_update,
+    delay_bank_step,
+    dense_forward,
+    dense_update,
+    local_deltas,
+    local_update,
+    output_deltas,
+    sos_bank_step,
     sos_filter_step,
 )
-from .network import layer_views, network_apply, network_forward, network_output, network_propagate
 
 try:
     _cache_dir = learner_tick._cache._cache_path  # numba internals: best effort

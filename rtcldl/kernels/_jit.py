@@ -3,13 +3,13 @@
 ``FASTMATH`` lets LLVM reassociate and contract sums (so dot products
 vectorise) but keeps NaN/Inf semantics: ``nnan``/``ninf`` are left out on
 purpose, because the kernels detect non-finite inputs and diverging weights
-with ordered-compare tests (``_finite``) that those two flags would fold away.
+with ordered-compare tests (``_intrinsics.isfinite``) that those two flags would fold away.
 
 ``INTRINSICS`` is the set of hand-written LLVM intrinsics in use, read once
 from the environment variable ``RTCLDL_SIMD`` when ``rtcldl`` is imported:
 
-* unset or ``1``: all of them -- ``vector`` (eight-lane loads/stores/fma in
-  ``_simd``), ``pow2`` (``_bits``) and ``views`` (borrowed views, ``_views``);
+* unset or ``1``: all of them (all in ``_intrinsics``) -- ``vector`` (eight-lane
+  loads/stores/fma), ``pow2`` (for the libm-free tanh) and ``views`` (borrowed views);
 * ``0``: none; every vector path runs its scalar twin, ``pow2`` is
   ``math.ldexp`` and the views are ordinary slices.  The results are the same
   bit for bit (tested); only the speed differs.  This is the way out if a
@@ -62,7 +62,7 @@ def kernel(fn=None, *, inline: bool = False):
     """
     # error_model="numpy": x/0 gives inf/NaN instead of raising.  Python's model
     # puts a zero test before every division, and that branch alone kept the
-    # tanh loop from vectorising (measured 7 ns -> see activations.py).
+    # tanh loop from vectorising (measured 7 ns -> see _intrinsics.tanh_).
     opts = dict(cache=True, fastmath=set(FASTMATH), error_model="numpy",
                 inline="always" if inline else "never")
     if fn is None:

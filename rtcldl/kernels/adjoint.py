@@ -24,14 +24,12 @@ from __future__ import annotations
 
 import math
 
-from ._finite import isfinite
+from ._intrinsics import isfinite, view1d, view2d
 from ._jit import kernel
-from ._views import view1d, view2d
 from .filterbank import bank_check, bank_output, bank_step
 from .layout import ERR_OUTPUT_NONFINITE, OK
-from .learn import network_learn
 from .learner import learner_parts
-from .network import network_forward, network_output
+from .netapi import network_forward, network_learn, network_output
 
 ADJ_K = 0
 ADJ_P = 1

@@ -5,11 +5,11 @@ change between releases; user code should use the public tier
 (``rtcldl.kernels.__all__``).  They stay importable from ``rtcldl.kernels``.
 """
 from ._jit import INTRINSICS
-from .dense import backprop_update_c
 from .filterbank import bank_check
-from .learn import network_learn_stored
 from .learner import learner_clear_status
-from .network import layer_input, network_error
+from .netapi import layer_input, network_error
+from .network import network_learn_stored
+from .primitives import backprop_update_c
 
 __all__ = ["INTRINSICS", "backprop_update_c", "bank_check", "network_learn_stored",
            "learner_clear_status", "layer_input", "network_error"]

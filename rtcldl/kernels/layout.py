@@ -9,10 +9,12 @@ that declaration come
 
 * the int64 layout (:meth:`Record.build`, used by the Python constructors),
 * the named NumPy views the Python objects hold (:meth:`Record.views`),
-* the index constants the kernels read (``BANK_*``, ``NET_*``, ``LAY_*``,
-  ``LRN_*``: ``Record.slot``), through one kernel accessor per record kind
-  (``bank_views``; ``layer_record``/``layer_arrays`` and ``net_arrays``;
-  ``learner_parts``/``learner_arrays``).
+* the index constants (``BANK_*``, ``NET_*``, ``LAY_*``, ``LRN_*``: ``Record.slot``)
+  that the kernel accessors at the end of this file read: one per record kind
+  (``_bank_arrays``; ``_net_arrays``, ``_layer_record``/``_layer_arrays`` with
+  ``_layer_input``/``_network_output``; ``_learner_parts``/``_learner_arrays``),
+  each returning borrowed views (``_intrinsics.view1d``).  An accessor ``_x`` is
+  the kernel-internal twin of a public kernel ``x`` that returns owned views.
 
 Nothing else computes an offset.  Runs of named scalars inside the state (a
 layer's parameters, the network's and the learner's counters) are
@@ -35,6 +37,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from ._intrinsics import all_finite, view1d, view2d
+from ._jit import kernel
 
 
 class Scalars:
@@ -197,3 +202,92 @@ ERR_E_SHAPE = 4
 ERR_OUTPUT_NONFINITE = 5
 ERR_NO_FORWARD = 6
 ERR_DIVERGED = 100     # + layer index
+
+
+# --- the kernel accessors: the only readers of the records' offsets ----------------------
+@kernel
+def _input_status(x, n) -> int:
+    """``OK``, ``ERR_X_SHAPE`` (``x`` has not ``n`` entries) or ``ERR_X_NONFINITE``."""
+    if x.shape[0] != n:
+        return ERR_X_SHAPE
+    if not all_finite(x):
+        return ERR_X_NONFINITE
+    return OK
+
+
+@kernel
+def _bank_arrays(state, layout):
+    """Borrowed ``(coef, zi, out)`` of a bank: ``(K, 6)`` SOS, ``(m*K, 2)`` filter state and
+    the ``(m*K,)`` output (for a delay line, the delay line itself)."""
+    n = layout[BANK_NCH] * layout[BANK_NF]
+    return (view2d(state, layout[BANK_OFF_COEF], layout[BANK_NF], 6),
+            view2d(state, layout[BANK_OFF_STATE], n, 2),
+            view1d(state, layout[BANK_OFF_OUT], n))
+
+
+@kernel
+def _net_arrays(state, layout):
+    """Borrowed ``(scalars, input, error)`` of a network's header fields."""
+    return (view1d(state, layout[NET_OFF_SCALARS], NS_LEN),
+            view1d(state, layout[NET_OFF_INPUT], layout[NET_NIN]),
+            view1d(state, layout[NET_OFF_ERR], layout[NET_NOUT]))
+
+
+@kernel
+def _layer_record(layout, l):
+    """Layer ``l``'s ``LAYER`` record (``LAY_*`` entries) inside a network layout."""
+    return view1d(layout, NET_HDR + l * LAYER_REC, LAYER_REC)
+
+
+@kernel
+def _layer_arrays(state, layout, l):
+    """Borrowed ``(W, b, s, y, d, par)`` of layer ``l``."""
+    rec = _layer_record(layout, l)
+    n = rec[LAY_N]
+    return (view2d(state, rec[LAY_OFF_W], n, rec[LAY_M]),
+            view1d(state, rec[LAY_OFF_B], n),
+            view1d(state, rec[LAY_OFF_S], n),
+            view1d(state, rec[LAY_OFF_Y], n),
+            view1d(state, rec[LAY_OFF_D], n),
+            view1d(state, rec[LAY_OFF_PAR], PAR_LEN))
+
+
+@kernel
+def _layer_input(state, layout, l):
+    """Borrowed view of what layer ``l`` reads (the stored input, or ``y`` of ``l-1``)."""
+    if l == 0:
+        return _net_arrays(state, layout)[1]
+    rec = _layer_record(layout, l - 1)
+    return view1d(state, rec[LAY_OFF_Y], rec[LAY_N])
+
+
+@kernel
+def _network_output(state, layout):
+    """Borrowed view of ``y`` of the last layer."""
+    rec = _layer_record(layout, layout[NET_NLAYERS] - 1)
+    return view1d(state, rec[LAY_OFF_Y], rec[LAY_N])
+
+
+@kernel
+def _learner_parts(state, layout):
+    """Borrowed ``(bank_state, bank_layout, net_state, net_layout)`` of a learner."""
+    return (view1d(state, layout[LRN_OFF_BANK], layout[LRN_LEN_BANK]),
+            view1d(layout, layout[LRN_LOFF_BANK], layout[LRN_LLEN_BANK]),
+            view1d(state, layout[LRN_OFF_NET], layout[LRN_LEN_NET]),
+            view1d(layout, layout[LRN_LOFF_NET], layout[LRN_LLEN_NET]))
+
+
+@kernel
+def _learner_arrays(state, layout):
+    """Borrowed ``(c, ef_coef, ef_state, scalars)`` of a learner.
+
+    ``c`` is ``(n_out,)``, ``ef_coef`` the ``(n_sections, 6)`` error-filter SOS,
+    ``ef_state`` the flat ``n_out * n_sections * 2`` filter state (channel ``k``
+    starts at ``2 * n_sections * k``), ``scalars`` the ``LS_*`` entries.
+    """
+    n_out = layout[LRN_NOUT]
+    nsec = layout[LRN_NSEC]
+    return (view1d(state, layout[LRN_OFF_C], n_out),
+            view2d(state, layout[LRN_OFF_EFCOEF], nsec, 6),
+            view1d(state, layout[LRN_OFF_EFSTATE], 2 * nsec * n_out),
+            view1d(state, layout[LRN_OFF_SCALARS], LS_LEN))

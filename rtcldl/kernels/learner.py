@@ -11,54 +11,59 @@ instead of ``e = E``.  The kernels return ``A_P`` and leave a status code in
 the state (``learner_status``); a non-finite return value means "look at the
 status".  Nothing is allocated per tick.
 
-Reading path of one tick (``lag=1``, scalar error)
---------------------------------------------------
+Reading path of one tick (``lag=1``, scalar error): four files
+----------------------------------------------------------------
 ::
 
-    ClosedLoopLearner.step                  rtcldl/learner.py      (dtype fast path, then:)
-    learner_tick(state, layout, x, E)       this file              (refuses non-finite E / bad x)
-      _tick
-        _learn                              this file              (error filter peek, learn, commit)
-          network_learn_stored              kernels/learn.py       (fused back-propagation + update)
-            _output_deltas                  kernels/network.py  -> output_deltas        kernels/dense.py
-            _fused_bounds_ok                kernels/learn.py       (can any layer overflow?  no: fused)
-            _fused_step, per layer, top down                    -> backprop_update_c    kernels/dense.py
-                                                                   (local_update, dense_update)
-            [else] _hidden_deltas + network_apply (plain order, exact divergence check)
-        _bank_advance                       kernels/filterbank.py  -> sos_bank_step     (same file)
-        _forward                            kernels/network.py     -> dense_forward     kernels/dense.py
-                                                                      -> activate_all  kernels/activations.py
-        A_P = c . y                         this file
+    rtcldl/learner.py     ClosedLoopLearner.step        (dtype fast path, then:)
+    kernels/learner.py    learner_tick(state, layout, x, E)   (refuses non-finite E / bad x)
+      (this file)           _tick
+                              _learn                     (error filter peek, learn, commit)
+    kernels/network.py          network_learn_stored     (back-propagation + update)
+                                  _output_deltas      -> output_deltas
+                                  _fused_bounds_ok       (can any layer overflow?  no: fused)
+                                  _fused_step, per layer, top down
+                                                      -> backprop_update_c, dense_update
+                                  [else: _hidden_deltas, network_apply: the plain order with
+                                   exact divergence checks]
+    kernels/primitives.py     _bank_advance           -> sos_bank_step
+                              _forward (network.py)   -> dense_forward -> activate_all
+                              A_P = c . y               (this file)
 
-The arithmetic is in ``kernels/dense.py`` (one dense layer) and
-``kernels/activations.py``; ``kernels/network.py`` and ``kernels/learn.py``
-walk the layers; this file sequences a tick.  Beneath them lies the fenced
-layer, which a reader can take on its contract:
+``primitives.py`` holds all the arithmetic (one bank sample, one dense layer,
+the activations); ``network.py`` walks the layers; this file sequences a tick.
+Beneath them lies the fenced layer, which a reader need not open to follow the
+tick -- each name does what it says:
 
-* ``layout.py`` -- the layout specification; each record kind has one kernel
-  accessor (``_bank_arrays``; ``_layer_record``/``_layer_arrays``,
-  ``_net_arrays``; ``_learner_parts``/``_learner_arrays``) returning views;
-* ``_views.py`` (``view1d``/``view2d``: views without reference counting),
-  ``_simd.py`` (eight-lane masked loads/stores and fma), ``_bits.py``
-  (``pow2`` for the libm-free ``tanh_``): LLVM intrinsics, each with a scalar
-  twin (``RTCLDL_SIMD=0``, see ``_jit``) and tested directly
+* ``layout.py`` -- the layout specification, and one kernel accessor per
+  record kind returning borrowed views (``_learner_parts``/``_learner_arrays``,
+  ``_bank_arrays``, ``_net_arrays``, ``_layer_arrays``, ``_layer_input``,
+  ``_network_output``), plus the status codes and ``_input_status``;
+* ``_intrinsics.py`` -- finiteness tests that survive the fastmath flags,
+  borrowed views (``view1d``/``view2d``), eight-lane vectors and the pass of
+  ``backprop_update_c`` built on them, ``pow2`` and the libm-free ``tanh_``: each
+  with a scalar twin (``RTCLDL_SIMD=0``) and tested directly
   (``tests/test_intrinsics.py``);
-* ``_finite.py`` -- finiteness tests that survive the fastmath flags;
 * ``_jit.py`` -- the one decorator (``kernel``) and fastmath set.
 
-A new kernel goes beside its peers: per-layer arithmetic in ``dense.py``, a
-walk over the layers in ``network.py``/``learn.py``, a step of the tick here;
-it reads the state only through the accessors and is decorated with ``kernel``.
+Off the tick: ``filterbank.py`` (the FilterBank object's kernels),
+``netapi.py`` (the Network object's checked entry points and the owned views it
+hands to Python), ``adjoint.py`` (the gradient-following tick).
+
+A new kernel goes beside its peers: arithmetic on arrays in ``primitives.py``, a
+walk over the layers in ``network.py``, a step of the tick here, an entry
+point for an object's Python methods in ``filterbank.py``/``netapi.py``; it
+reads the state only through the accessors and is decorated with ``kernel``.
 """
 from __future__ import annotations
 
 import math
 
-from ._finite import all_finite, isfinite
+from ._intrinsics import all_finite, isfinite, view1d, view2d
 from ._jit import kernel
-from ._views import view1d, view2d
-from .filterbank import _bank_advance, _bank_arrays, bank_check
 from .layout import (
+    BANK_KIND,
+    BANK_NCH,
     ERR_E_NONFINITE,
     ERR_E_SHAPE,
     ERR_OUTPUT_NONFINITE,
@@ -72,77 +77,22 @@ from .layout import (
     LRN_NOUT,
     LRN_NSEC,
     LRN_OFF_BANK,
-    LRN_OFF_C,
-    LRN_OFF_EFCOEF,
-    LRN_OFF_EFSTATE,
     LRN_OFF_NET,
-    LRN_OFF_SCALARS,
     LS_ERROR_SLOT,
     LS_LEARNING,
-    LS_LEN,
     LS_STATUS,
     LS_TICKS,
     NS_HAS_FORWARD,
     OK,
+    _bank_arrays,
+    _input_status,
+    _learner_arrays,
+    _learner_parts,
+    _net_arrays,
+    _network_output,
 )
-from .learn import network_learn_stored
-from .network import _forward, _net_arrays, _output
-
-
-@kernel
-def sos_filter_step(sos, z, x: float, commit: bool) -> float:
-    """One sample through a cascade of biquads (scipy's ``sosfilt`` recursion).
-
-    Parameters
-    ----------
-    sos : (n_sections, 6) float64
-        Sections ``[b0, b1, b2, 1, a1, a2]``.
-    z : (n_sections, 2) float64
-        Transposed direct-form II state; written only if ``commit``.
-    x : float
-        Input sample.
-    commit : bool
-        Keep the step (False lets a caller look at the output first).
-
-    Returns
-    -------
-    float
-        The output sample.
-    """
-    for k in range(sos.shape[0]):
-        y = sos[k, 0] * x + z[k, 0]
-        if commit:
-            z0 = sos[k, 1] * x - sos[k, 4] * y + z[k, 1]
-            z[k, 1] = sos[k, 2] * x - sos[k, 5] * y
-            z[k, 0] = z0
-        x = y
-    return x
-
-
-# --- the accessor of the LEARNER record --------------------------------------------
-@kernel
-def _learner_parts(state, layout):
-    """Borrowed ``(bank_state, bank_layout, net_state, net_layout)`` of a learner."""
-    return (view1d(state, layout[LRN_OFF_BANK], layout[LRN_LEN_BANK]),
-            view1d(layout, layout[LRN_LOFF_BANK], layout[LRN_LLEN_BANK]),
-            view1d(state, layout[LRN_OFF_NET], layout[LRN_LEN_NET]),
-            view1d(layout, layout[LRN_LOFF_NET], layout[LRN_LLEN_NET]))
-
-
-@kernel
-def _learner_arrays(state, layout):
-    """Borrowed ``(c, ef_coef, ef_state, scalars)`` of a learner.
-
-    ``c`` is ``(n_out,)``, ``ef_coef`` the ``(n_sections, 6)`` error-filter SOS,
-    ``ef_state`` the flat ``n_out * n_sections * 2`` filter state (channel ``k``
-    starts at ``2 * n_sections * k``), ``scalars`` the ``LS_*`` entries.
-    """
-    n_out = layout[LRN_NOUT]
-    nsec = layout[LRN_NSEC]
-    return (view1d(state, layout[LRN_OFF_C], n_out),
-            view2d(state, layout[LRN_OFF_EFCOEF], nsec, 6),
-            view1d(state, layout[LRN_OFF_EFSTATE], 2 * nsec * n_out),
-            view1d(state, layout[LRN_OFF_SCALARS], LS_LEN))
+from .network import _forward, network_learn_stored
+from .primitives import _bank_advance, sos_filter_step
 
 
 @kernel
@@ -260,8 +210,8 @@ def learner_check(state, layout, x, e) -> int:
         ``OK`` or the first problem (``ERR_X_SHAPE``, ``ERR_X_NONFINITE``,
         ``ERR_E_SHAPE``, ``ERR_E_NONFINITE``).
     """
-    bank_state, bank_layout, net_state, net_layout = _learner_parts(state, layout)
-    st = bank_check(bank_layout, x)
+    bank_layout = _learner_parts(state, layout)[1]
+    st = _input_status(x, bank_layout[BANK_NCH])
     if st != OK:
         return st
     if e.shape[0] != 1 and e.shape[0] != layout[LRN_NOUT]:
@@ -281,11 +231,11 @@ def _tick(state, layout, x, e) -> float:
         st = _learn(state, layout, net_state, net_layout, e)
         if st != OK:
             return _set_status(state, layout, st)
-    _bank_advance(bank_state, bank_layout, x)
-    st = _forward(net_state, net_layout, _bank_arrays(bank_state, bank_layout)[2])
-    if st != OK:
+    coef, zi, u = _bank_arrays(bank_state, bank_layout)
+    _bank_advance(bank_layout[BANK_KIND], coef, zi, x, u)
+    if _forward(net_state, net_layout, u) != OK:
         return _set_status(state, layout, ERR_OUTPUT_NONFINITE)
-    y = _output(net_state, net_layout)
+    y = _network_output(net_state, net_layout)
     a = 0.0
     for k in range(c.shape[0]):
         a += c[k] * y[k]
@@ -322,7 +272,7 @@ def learner_tick(state, layout, x, error: float) -> float:
     # Validate before the scratch slot is written: a refused call writes nothing.
     if not isfinite(error):
         return math.nan
-    if bank_check(_learner_parts(state, layout)[1], x) != OK:
+    if _input_status(x, _learner_parts(state, layout)[1][BANK_NCH]) != OK:
         return math.nan
     e = view1d(_learner_arrays(state, layout)[3], LS_ERROR_SLOT, 1)
     e[0] = error

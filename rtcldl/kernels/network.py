@@ -1,207 +1,80 @@
-"""Network-level kernels on a Network's flat ``(state, layout)`` arrays.
+"""The walks over a network's layers that one tick runs: forward, back-propagation, update.
 
-Every entry point returns an integer status (``rtcldl.kernels.layout``):
-input problems are detected before anything is written, and a weight update
-that would produce a non-finite weight is detected before it is applied.
+``_forward`` runs every layer's ``dense_forward``.  Learning starts with the
+output deltas (``_output_deltas``) and then takes one of two paths:
+
+* fused (the usual one, ``_fused_step``): the deltas of layer ``l-1`` are
+  accumulated from ``W^l`` while ``W^l`` is updated, element by element
+  (``backprop_update_c``), so each hidden weight matrix is read once; the same
+  numbers bit for bit as the plain path;
+* plain (``_hidden_deltas`` then ``network_apply``): every delta first, then
+  every update, each layer's update checked before any is applied.
+
+Every entry point returns an integer status (``layout.OK``, ``ERR_*``): input
+problems are found before anything is written, and an update that would make a
+weight non-finite is found before it is applied.
+
+Divergence checks.  Updating a layer before the deltas of the layers below
+exist is only allowed if no layer's update can diverge, so the fused step
+first bounds every layer's update from the output deltas alone: with
+``|f'| <= 1`` for every activation,
+``sum_j |delta^{l-1}_j| <= n_{l-1} * max|W^l| * sum_k |delta^l_k|``.  If any
+bound comes near overflow, the step falls back to the plain order and its
+exact checks, so the divergence guarantee is the same on both paths.  That
+chained bound is only a safety test.  The running bound of ``max|W|``
+(``PAR_WBOUND``) grows by each layer's step bound computed from its *actual*
+deltas, as on the plain path.  Adding the chained bound instead compounded
+through the eleven layers of the robot net: layer 0's running bound passed
+1e300 within 2000 ticks, after which every tick took the slow exact path.
+
+Checked entry points for callers outside a tick (``network_forward``,
+``network_learn``, ``network_run``) and the views handed to Python are in
+``netapi.py``.
 """
 from __future__ import annotations
 
-from ._finite import absmax, abssum, all_finite, isfinite
+from ._intrinsics import absmax, abssum, all_finite, isfinite
 from ._jit import kernel
-from ._views import view1d, view2d
-from .dense import (
-    backprop_deltas,
-    bias_update,
-    dense_forward,
-    dense_update,
-    local_deltas,
-    output_deltas,
-)
 from .layout import (
     ERR_DIVERGED,
     ERR_E_NONFINITE,
     ERR_NO_FORWARD,
     ERR_OUTPUT_NONFINITE,
-    ERR_X_NONFINITE,
-    ERR_X_SHAPE,
     LAY_ACT,
     LAY_BIAS,
-    LAY_M,
-    LAY_N,
-    LAY_OFF_B,
-    LAY_OFF_D,
-    LAY_OFF_PAR,
-    LAY_OFF_S,
-    LAY_OFF_W,
-    LAY_OFF_Y,
-    LAYER_REC,
-    NET_HDR,
-    NET_NIN,
     NET_NLAYERS,
-    NET_NOUT,
-    NET_OFF_ERR,
-    NET_OFF_INPUT,
-    NET_OFF_SCALARS,
     NET_PROP,
     NS_HAS_FORWARD,
-    NS_LEN,
     NS_UPDATES,
     OK,
     PAR_ETA,
     PAR_ETA_B,
     PAR_GAIN,
-    PAR_LEN,
     PAR_STEP,
     PAR_WBOUND,
     PROP_BACKPROP,
+    _layer_arrays,
+    _layer_input,
+    _layer_record,
+    _net_arrays,
+    _network_output,
+)
+from .primitives import (
+    backprop_deltas,
+    backprop_update_c,
+    bias_update,
+    dense_forward,
+    dense_update,
+    local_deltas,
+    local_update,
+    output_deltas,
 )
 
 # Updates whose worst case stays below this cannot overflow a float64 weight.
 _SAFE = 1e300
 
 
-# --- the accessors: the only readers of the NET and LAYER records ---------------------
-@kernel
-def _layer_record(layout, l):
-    """Layer ``l``'s ``LAYER`` record (``LAY_*`` entries) inside a network layout."""
-    return view1d(layout, NET_HDR + l * LAYER_REC, LAYER_REC)
-
-
-@kernel
-def _layer_arrays(state, layout, l):
-    """Borrowed views ``(W, b, s, y, d, par)`` of layer ``l`` (kernel-internal)."""
-    rec = _layer_record(layout, l)
-    n = rec[LAY_N]
-    return (view2d(state, rec[LAY_OFF_W], n, rec[LAY_M]),
-            view1d(state, rec[LAY_OFF_B], n),
-            view1d(state, rec[LAY_OFF_S], n),
-            view1d(state, rec[LAY_OFF_Y], n),
-            view1d(state, rec[LAY_OFF_D], n),
-            view1d(state, rec[LAY_OFF_PAR], PAR_LEN))
-
-
-@kernel
-def _net_arrays(state, layout):
-    """Borrowed views ``(scalars, input, error)`` of a network's header fields."""
-    return (view1d(state, layout[NET_OFF_SCALARS], NS_LEN),
-            view1d(state, layout[NET_OFF_INPUT], layout[NET_NIN]),
-            view1d(state, layout[NET_OFF_ERR], layout[NET_NOUT]))
-
-
-@kernel
-def _input(state, layout, l):
-    """Borrowed view of what layer ``l`` reads (the stored input, or ``y`` of ``l-1``)."""
-    if l == 0:
-        return _net_arrays(state, layout)[1]
-    rec = _layer_record(layout, l - 1)
-    return view1d(state, rec[LAY_OFF_Y], rec[LAY_N])
-
-
-@kernel
-def _output(state, layout):
-    """Borrowed view of ``y`` of the last layer."""
-    rec = _layer_record(layout, layout[NET_NLAYERS] - 1)
-    return view1d(state, rec[LAY_OFF_Y], rec[LAY_N])
-
-
-# --- owned views for callers outside the kernels (safe to keep) -------------------------
-@kernel
-def layer_views(state, layout, l):
-    """Views of layer ``l``'s arrays inside a network's state.
-
-    Parameters
-    ----------
-    state : (size,) float64
-        The network's state (``Network.kernel_args[0]``).
-    layout : (n,) int64
-        The network's layout (``Network.kernel_args[1]``).
-    l : int
-        Layer index, ``0 <= l < n_layers`` (not checked).
-
-    Returns
-    -------
-    W : (n_l, n_{l-1}) float64
-    b, s, y, d : (n_l,) float64
-        Bias, pre-activations and activations of the last forward pass, deltas of the last learn.
-    par : (5,) float64
-        ``[eta, eta_bias, gain, wbound, step]`` (``PAR_*``).
-
-    All are views that own a reference to ``state``: safe to keep after the call.
-    """
-    rec = _layer_record(layout, l)
-    n = rec[LAY_N]
-
-    def cut(o, length):
-        return state[o:o + length]
-
-    return (cut(rec[LAY_OFF_W], n * rec[LAY_M]).reshape((n, rec[LAY_M])), cut(rec[LAY_OFF_B], n),
-            cut(rec[LAY_OFF_S], n), cut(rec[LAY_OFF_Y], n), cut(rec[LAY_OFF_D], n),
-            cut(rec[LAY_OFF_PAR], PAR_LEN))
-
-
-@kernel
-def layer_input(state, layout, l):
-    """What layer ``l`` read in the last forward pass (a view, safe to keep).
-
-    Parameters
-    ----------
-    state : (size,) float64
-        The network's state.
-    layout : (n,) int64
-        The network's layout.
-    l : int
-        Layer index.
-
-    Returns
-    -------
-    (n_{l-1},) float64
-        The stored input ``u`` for ``l == 0``, else ``y`` of layer ``l-1``.
-    """
-    if l == 0:
-        o = layout[NET_OFF_INPUT]
-        return state[o:o + layout[NET_NIN]]
-    return layer_views(state, layout, l - 1)[3]
-
-
-@kernel
-def network_output(state, layout):
-    """The output ``y`` of the last forward pass.
-
-    Parameters
-    ----------
-    state : (size,) float64
-        The network's state.
-    layout : (n,) int64
-        The network's layout.
-
-    Returns
-    -------
-    (n_out,) float64
-        A view of the last layer's ``y`` (safe to keep).
-    """
-    return layer_views(state, layout, layout[NET_NLAYERS] - 1)[3]
-
-
-@kernel
-def network_error(state, layout):
-    """The error slot that ``network_learn_stored`` reads.
-
-    Parameters
-    ----------
-    state : (size,) float64
-        The network's state.
-    layout : (n,) int64
-        The network's layout.
-
-    Returns
-    -------
-    (n_out,) float64
-        A view of the ``error`` field (safe to keep).
-    """
-    o = layout[NET_OFF_ERR]
-    return state[o:o + layout[NET_NOUT]]
-
-
+# --- forward -------------------------------------------------------------------------------
 @kernel
 def _forward(state, layout, u) -> int:
     """``network_forward`` without the input check (``u`` has the right length)."""
@@ -212,39 +85,14 @@ def _forward(state, layout, u) -> int:
         rec = _layer_record(layout, l)
         W, b, s, y, d, par = _layer_arrays(state, layout, l)
         dense_forward(W, b, rec[LAY_BIAS] != 0, par[PAR_GAIN], rec[LAY_ACT],
-                      _input(state, layout, l), s, y)
+                      _layer_input(state, layout, l), s, y)
     scalars[NS_HAS_FORWARD] = 1.0
-    if not all_finite(_output(state, layout)):
+    if not all_finite(_network_output(state, layout)):
         return ERR_OUTPUT_NONFINITE
     return OK
 
 
-@kernel
-def network_forward(state, layout, u) -> int:
-    """Forward pass: copy ``u`` into the network's input field and compute every layer.
-
-    Parameters
-    ----------
-    state : (size,) float64
-        The network's state (``Network.kernel_args[0]``).
-    layout : (n,) int64
-        The network's layout (``Network.kernel_args[1]``).
-    u : (n_inputs,) float64
-        Input.
-
-    Returns
-    -------
-    int
-        ``OK``; ``ERR_X_SHAPE``/``ERR_X_NONFINITE`` (nothing written); or
-        ``ERR_OUTPUT_NONFINITE`` (the pass ran but its output is not finite).
-    """
-    if u.shape[0] != layout[NET_NIN]:
-        return ERR_X_SHAPE
-    if not all_finite(u):
-        return ERR_X_NONFINITE
-    return _forward(state, layout, u)
-
-
+# --- learning: the start of every path, then the fused path -----------------------------
 @kernel(inline=True)
 def _output_deltas(state, layout):
     """The start of every learning path: check the error slot, then the output deltas.
@@ -266,6 +114,68 @@ def _output_deltas(state, layout):
     return OK, e_global
 
 
+@kernel(inline=True)
+def _fused_bounds_ok(state, layout, e_global) -> bool:
+    """True if no layer's update can overflow, bounded from the output deltas alone."""
+    n_layers = layout[NET_NLAYERS]
+    backprop = layout[NET_PROP] == PROP_BACKPROP
+    W, b, s, y, d, par = _layer_arrays(state, layout, n_layers - 1)
+    dsum = abssum(d)
+    for l in range(n_layers - 1, -1, -1):
+        W, b, s, y, d, par = _layer_arrays(state, layout, l)
+        step = _step_bound(par, _layer_input(state, layout, l), dsum)
+        if not (step <= _SAFE and par[PAR_WBOUND] + step <= _SAFE):
+            return False
+        n_below = W.shape[1]
+        if backprop:
+            dsum = n_below * par[PAR_WBOUND] * dsum
+        else:
+            dsum = n_below * abs(e_global) * W.shape[0] * par[PAR_WBOUND]
+    return True
+
+
+@kernel(inline=True)
+def _fused_step(state, layout, e_global):
+    n_layers = layout[NET_NLAYERS]
+    backprop = layout[NET_PROP] == PROP_BACKPROP
+    for l in range(n_layers - 1, -1, -1):
+        W, b, s, y, d, par = _layer_arrays(state, layout, l)
+        x = _layer_input(state, layout, l)
+        # d is exact here (the layer above wrote it), so this is the plain path's bound.
+        par[PAR_STEP] = _step_bound(par, x, abssum(d))
+        if l > 0:
+            W_, b_, s_, y_, d_, par_ = _layer_arrays(state, layout, l - 1)
+            act = _layer_record(layout, l - 1)[LAY_ACT]
+            if backprop:
+                backprop_update_c(W, x, d, par[PAR_ETA], act, s_, y_, d_)
+            else:
+                local_update(W, x, d, par[PAR_ETA], e_global, act, s_, y_, d_)
+        else:
+            dense_update(W, x, d, par[PAR_ETA])
+        if _layer_record(layout, l)[LAY_BIAS] != 0 and par[PAR_ETA_B] != 0.0:
+            bias_update(b, d, par[PAR_ETA_B])
+        par[PAR_WBOUND] += par[PAR_STEP]
+    _net_arrays(state, layout)[0][NS_UPDATES] += 1.0
+
+
+@kernel
+def network_learn_stored(state, layout) -> int:
+    """Back-propagate the error already in the error slot and update every layer.
+
+    Returns ``OK``, ``ERR_NO_FORWARD``, ``ERR_E_NONFINITE`` (nothing written)
+    or ``ERR_DIVERGED + l`` (deltas written, weights unchanged).
+    """
+    st, e_global = _output_deltas(state, layout)
+    if st != OK:
+        return st
+    if _fused_bounds_ok(state, layout, e_global):
+        _fused_step(state, layout, e_global)
+        return OK
+    _hidden_deltas(state, layout, e_global)
+    return network_apply(state, layout)
+
+
+# --- the plain path and its exact divergence checks ---------------------------------------
 @kernel
 def _hidden_deltas(state, layout, e_global):
     """Deltas of every layer below the output, from the output deltas down."""
@@ -305,6 +215,14 @@ def network_propagate(state, layout) -> int:
     return st
 
 
+@kernel(inline=True)
+def _step_bound(par, x, dsum) -> float:
+    """Upper bound of ``max |change|`` of any weight or bias of a layer this update."""
+    ax = abssum(x)
+    ax = 1.0 if ax <= 1.0 else ax  # written so that a NaN survives (max() may drop it)
+    return (abs(par[PAR_ETA]) + abs(par[PAR_ETA_B])) * dsum * ax
+
+
 @kernel
 def _update_is_finite(W, b, x, d, eta, eta_b) -> bool:
     n, m = W.shape
@@ -316,14 +234,6 @@ def _update_is_finite(W, b, x, d, eta, eta_b) -> bool:
         if not isfinite(b[j] + eta_b * d[j]):
             return False
     return True
-
-
-@kernel(inline=True)
-def _step_bound(par, x, dsum) -> float:
-    """Upper bound of ``max |change|`` of any weight or bias of a layer this update."""
-    ax = abssum(x)
-    ax = 1.0 if ax <= 1.0 else ax  # written so that a NaN survives (max() may drop it)
-    return (abs(par[PAR_ETA]) + abs(par[PAR_ETA_B])) * dsum * ax
 
 
 @kernel
@@ -377,11 +287,11 @@ def network_apply(state, layout) -> int:
     n_layers = layout[NET_NLAYERS]
     for l in range(n_layers):
         W, b, s, y, d, par = _layer_arrays(state, layout, l)
-        if not _layer_update_safe(W, b, _input(state, layout, l), d, par):
+        if not _layer_update_safe(W, b, _layer_input(state, layout, l), d, par):
             return ERR_DIVERGED + l
     for l in range(n_layers):
         W, b, s, y, d, par = _layer_arrays(state, layout, l)
-        x = _input(state, layout, l)
+        x = _layer_input(state, layout, l)
         dense_update(W, x, d, par[PAR_ETA])
         if _layer_record(layout, l)[LAY_BIAS] != 0 and par[PAR_ETA_B] != 0.0:
             bias_update(b, d, par[PAR_ETA_B])

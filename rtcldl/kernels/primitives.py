@@ -1,16 +1,177 @@
-"""Per-layer kernels: forward, error propagation and weight update of one dense layer.
+"""The arithmetic: primitives on plain arrays (arrays in, arrays out).
 
-These take the layer's own 2-D/1-D arrays and are the building blocks of the
-network-level kernels; they are public so that a user's ``@njit`` code can
-assemble other topologies from them.
+Everything a tick computes is here -- one sample through a filter bank, one
+dense layer's forward pass, deltas and weight update, the activations -- on
+the arrays that the layout accessors (``layout.py``) cut out of the state.
+The walks over layers are in ``network.py``; the sequence of a tick in
+``learner.py``.  The primitives are public, so that a user's ``@njit`` code
+can assemble other topologies from them.  Outputs of a bank are
+channel-major: ``out[c*K + k]`` is channel ``c`` through filter ``k``.
 """
 from __future__ import annotations
 
+from ._intrinsics import backprop_pass, backprop_pass_c, tanh_
 from ._jit import kernel
-from ._simd import ENABLED as SIMD_ENABLED, WIDTH, vfma, vload, vsplat, vstore
-from .activations import activate_all, activate_derivative
+from .layout import ACT_LINEAR, ACT_SIGMOID_CENTERED, ACT_TANH, KIND_IIR
 
 
+# --- filter banks -------------------------------------------------------------------------
+@kernel
+def sos_bank_step(sos, zi, x, out):
+    """Advance K parallel biquads on every channel by one sample.
+
+    Parameters
+    ----------
+    sos : (K, 6) float64, rows ``[b0, b1, b2, 1, a1, a2]`` (scipy layout, a0 = 1).
+    zi : (m*K, 2) float64, transposed direct-form II state, updated in place.
+    x : (m,) float64 input sample per channel.
+    out : (m*K,) float64, written channel-major.
+    """
+    nf = sos.shape[0]
+    for c in range(x.shape[0]):
+        xc = x[c]
+        for k in range(nf):
+            r = c * nf + k
+            y = sos[k, 0] * xc + zi[r, 0]
+            zi[r, 0] = sos[k, 1] * xc - sos[k, 4] * y + zi[r, 1]
+            zi[r, 1] = sos[k, 2] * xc - sos[k, 5] * y
+            out[r] = y
+
+
+@kernel
+def delay_bank_step(taps, x, out):
+    """Shift a K-tap delay line per channel; ``out[c*K + k] = x_c[t - k]``.
+
+    Parameters
+    ----------
+    taps : (m*K,) float64
+        The delay line itself (the previous ``out``).
+    x : (m,) float64
+        Input sample per channel.
+    out : (m*K,) float64
+        Written channel-major; may be the same array as ``taps``.
+    """
+    m = x.shape[0]
+    nf = taps.shape[0] // m
+    for c in range(m):
+        base = c * nf
+        for k in range(nf - 1, 0, -1):
+            out[base + k] = taps[base + k - 1]
+        out[base] = x[c]
+
+
+@kernel
+def _bank_advance(kind, coef, zi, x, out):
+    """One sample through a bank of either kind (``BANK_KIND``): biquads or a delay line."""
+    if kind == KIND_IIR:
+        sos_bank_step(coef, zi, x, out)
+    else:
+        delay_bank_step(out, x, out)
+
+
+@kernel
+def sos_filter_step(sos, z, x: float, commit: bool) -> float:
+    """One sample through a cascade of biquads (scipy's ``sosfilt`` recursion).
+
+    Parameters
+    ----------
+    sos : (n_sections, 6) float64
+        Sections ``[b0, b1, b2, 1, a1, a2]``.
+    z : (n_sections, 2) float64
+        Transposed direct-form II state; written only if ``commit``.
+    x : float
+        Input sample.
+    commit : bool
+        Keep the step (False lets a caller look at the output first).
+
+    Returns
+    -------
+    float
+        The output sample.
+    """
+    for k in range(sos.shape[0]):
+        y = sos[k, 0] * x + z[k, 0]
+        if commit:
+            z0 = sos[k, 1] * x - sos[k, 4] * y + z[k, 1]
+            z[k, 1] = sos[k, 2] * x - sos[k, 5] * y
+            z[k, 0] = z0
+        x = y
+    return x
+
+
+# --- activations (codes: ``layout.ACT_*``) -----------------------------------------------
+@kernel
+def activate(code: int, s: float) -> float:
+    """Return ``f(s)`` for activation ``code``.
+
+    Parameters
+    ----------
+    code : int
+        Activation code (``rtcldl.kernels.ACTIVATIONS``: tanh 0, sigmoid_centered 1, linear 2, relu 3).
+    s : float
+        Pre-activation.
+
+    Returns
+    -------
+    float
+        ``f(s)``.
+    """
+    if code == ACT_TANH:
+        return tanh_(s)
+    if code == ACT_SIGMOID_CENTERED:
+        return 0.5 * tanh_(0.5 * s)
+    if code == ACT_LINEAR:
+        return s
+    return s if s > 0.0 else 0.0
+
+
+@kernel
+def activate_all(code: int, s, y):
+    """``y[j] = f(s[j])`` for a whole layer; one branch per layer, so each loop vectorises."""
+    n = s.shape[0]
+    if code == ACT_TANH:
+        for j in range(n):
+            y[j] = tanh_(s[j])
+    elif code == ACT_SIGMOID_CENTERED:
+        for j in range(n):
+            y[j] = 0.5 * tanh_(0.5 * s[j])
+    elif code == ACT_LINEAR:
+        for j in range(n):
+            y[j] = s[j]
+    else:
+        for j in range(n):
+            v = s[j]
+            y[j] = v if v > 0.0 else 0.0
+
+
+@kernel
+def activate_derivative(code: int, s: float, y: float) -> float:
+    """Return ``f'(s)`` given ``s`` and ``y = f(s)`` (the cheaper of the two is used).
+
+    Parameters
+    ----------
+    code : int
+        Activation code.
+    s : float
+        Pre-activation.
+    y : float
+        ``f(s)``.
+
+    Returns
+    -------
+    float
+        ``f'(s)``.
+    """
+    if code == ACT_TANH:
+        return 1.0 - y * y
+    if code == ACT_SIGMOID_CENTERED:
+        return (0.5 + y) * (0.5 - y)
+    if code == ACT_LINEAR:
+        return 1.0
+    return 1.0 if s > 0.0 else 0.0
+
+
+# --- one dense layer ---------------------------------------------------------------------
 @kernel
 def dense_forward(W, b, use_bias, gain, act, x, s, y):
     """``s = gain * (W @ x) + b``; ``y = f_act(s)``.
@@ -207,66 +368,20 @@ def backprop_update(W, x, d_next, eta, act, s, y, d):
     d : (n,) float64
         Written: this layer's deltas.
     """
-    n_next, n = W.shape
-    for j in range(n):
-        d[j] = 0.0
-    for k in range(n_next):
-        dk = d_next[k]
-        c = eta * dk
-        for j in range(n):
-            w = W[k, j]
-            d[j] += w * dk
-            W[k, j] = w + c * x[j]
-    for j in range(n):
+    backprop_pass(W, x, d_next, eta, d)
+    for j in range(d.shape[0]):
         d[j] *= activate_derivative(act, s[j], y[j])
 
 
-if SIMD_ENABLED:
-    @kernel
-    def backprop_update_c(W, x, d_next, eta, act, s, y, d):
-        """``backprop_update`` for C-contiguous arrays, eight columns at a time.
-
-        The network kernels use this one (their layers are C-contiguous views).
-        Each lane does the same multiply-adds in the same order as
-        ``backprop_update`` (``w * d_k + acc`` and ``c * x_j + w``, one rounding
-        each, as LLVM contracts the scalar loop), so both give the same numbers
-        (tested).  With ``RTCLDL_SIMD=0`` this name is ``backprop_update``'s body.
-
-        Parameters
-        ----------
-        W : (n_next, n) float64, C-contiguous
-            Weights of the layer above, updated in place.
-        x : (n,) float64
-            That layer's input (this layer's ``y``).
-        d_next : (n_next,) float64
-            Deltas of the layer above.
-        eta : float
-            Its learning rate.
-        act : int
-            Activation code of this layer.
-        s, y : (n,) float64
-            This layer's pre-activations and activations.
-        d : (n,) float64
-            Written: this layer's deltas.
-        """
-        n_next, n = W.shape
-        for jb in range(0, n, WIDTH):
-            cnt = n - jb
-            xv = vload(x, jb, cnt)
-            acc = vsplat(0.0)
-            for k in range(n_next):
-                dk = d_next[k]
-                w = vload(W, k * n + jb, cnt)
-                acc = vfma(w, vsplat(dk), acc)
-                vstore(W, k * n + jb, cnt, vfma(xv, vsplat(eta * dk), w))
-            vstore(d, jb, cnt, acc)
-        for j in range(n):
-            d[j] *= activate_derivative(act, s[j], y[j])
-else:
-    @kernel
-    def backprop_update_c(W, x, d_next, eta, act, s, y, d):
-        """``backprop_update`` (``RTCLDL_SIMD=0``: the scalar twin of the eight-lane kernel)."""
-        backprop_update(W, x, d_next, eta, act, s, y, d)
+@kernel
+def backprop_update_c(W, x, d_next, eta, act, s, y, d):
+    """``backprop_update`` for C-contiguous arrays, its pass over ``W`` eight columns at a
+    time (``_intrinsics.backprop_pass_c``): the network kernels use this one.  The same
+    numbers as ``backprop_update`` (tested); with ``RTCLDL_SIMD=0`` the pass is the scalar one.
+    """
+    backprop_pass_c(W, x, d_next, eta, d)
+    for j in range(d.shape[0]):
+        d[j] *= activate_derivative(act, s[j], y[j])
 
 
 @kernel
