@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/ab_tick.py [--repeats 21] [--old PATH/TO/rtcldl] [--json FILE]
+    python bench/ab_tick.py [--repeats 21] [--old PATH/TO/rtcldl ...] [--parts] [--json FILE]
 
 The package is copied to a temporary directory once per variant, under another
 name (``rtcldl_ab_<variant>``), and imported with ``RTCLDL_SIMD`` set for that
@@ -15,6 +15,12 @@ copy of another checkout's package.  Reported: the median per-tick time of
 each variant's ratio to ``all`` (> 1: slower without it, i.e. the intrinsic pays).
 The first run compiles every copy (a few minutes; the copies and their caches stay in
 ``$TMPDIR/rtcldl-ab``); nothing is asserted.
+
+``--parts`` adds, per variant, where a tick's time goes (interleaved with the rest): an empty
+kernel with the tick's arguments (numba's dispatch and unboxing), the tick with learning off
+(filter bank, forward pass, checks) from Python and in the batch loop, and the bank alone in
+its batch loop.  Derived: learn = tick - tick without learning; forward pass and checks =
+batch without learning - bank; dispatch = empty kernel.
 """
 from __future__ import annotations
 
@@ -70,14 +76,22 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=21)
     ap.add_argument("--ticks", type=int, default=20000)
-    ap.add_argument("--old", type=Path, help="an older checkout's rtcldl/ directory")
+    ap.add_argument("--old", type=Path, action="append", default=[],
+                    help="an older checkout's rtcldl/ directory (repeatable: old, old2, ...)")
     ap.add_argument("--variants", default=",".join(VARIANTS),
                     help="comma-separated subset of " + ", ".join(VARIANTS))
     ap.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
                     help="cpu: this thread's CPU time (robust to other processes on a shared "
                          "machine); wall: perf_counter")
     ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--parts", action="store_true", help="also time the parts of a tick")
     args = ap.parse_args(argv)
+    if args.parts:
+        import numba
+
+        @numba.njit(error_model="numpy")
+        def empty(state, layout, x, error):
+            return error
 
     tmp = Path(tempfile.gettempdir()) / "rtcldl-ab"   # kept: the copies' numba caches live there
     tmp.mkdir(exist_ok=True)
@@ -85,8 +99,9 @@ def main(argv=None) -> int:
     pkgs = {v: load(f"rtcldl_ab_{v.strip('-').replace('-', '_')}" + ("_off" if v[0] == "-" else ""),
                     ROOT / "rtcldl", simd, tmp)
             for v, simd in VARIANTS.items() if v in args.variants.split(",") or v == "all"}
-    if args.old:
-        pkgs["old"] = load("rtcldl_ab_old", args.old, None, tmp)
+    for i, old in enumerate(args.old):
+        label = "old" if i == 0 else f"old{i + 1}"
+        pkgs[label] = load(f"rtcldl_ab_{label}", old, None, tmp)
 
     T = args.ticks
     results = {}
@@ -109,6 +124,31 @@ def main(argv=None) -> int:
 
             fns[(v, "step")] = run_step
             fns[(v, "batch")] = run_batch
+            if args.parts:
+                quiet = make(pkg, net)
+                quiet.learning = False
+                bank = make(pkg, net).filterbank
+                Y = np.empty((T, bank.n_outputs))
+                st, lay = quiet.kernel_args
+
+                def run_empty(n, st=st, lay=lay):
+                    for t in range(n):
+                        empty(st, lay, rows[t], errs[t])
+
+                def run_step_off(n, step=quiet.step):
+                    for t in range(n):
+                        step(rows[t], errs[t])
+
+                def run_batch_off(n, quiet=quiet):
+                    quiet.run(P[:n], E[:n])
+
+                def run_bank(n, bank=bank, kernels=pkg.kernels):
+                    kernels.bank_run(*bank.kernel_args, P[:n], Y[:n])
+
+                fns[(v, "dispatch")] = run_empty
+                fns[(v, "step_nolearn")] = run_step_off
+                fns[(v, "batch_nolearn")] = run_batch_off
+                fns[(v, "bank")] = run_bank
         for fn in fns.values():
             fn(100)  # compile / warm
         clock = time.thread_time_ns if args.clock == "cpu" else time.perf_counter_ns
@@ -128,6 +168,15 @@ def main(argv=None) -> int:
             s, b = r[f"{v}/step"], r[f"{v}/batch"]
             print(f"{net:11s} {v:9s} {s:8.3f} {s / r['all/step']:6.3f} {b:8.3f} "
                   f"{b / r['all/batch']:6.3f}")
+    if args.parts:
+        print(f"\nparts (us per tick): {'dispatch':>9s} {'bank':>6s} {'fwd+chk':>8s} {'learn':>6s} "
+              f"{'step':>6s} {'batch':>6s}")
+        for net, r in results.items():
+            for v in pkgs:
+                g = {k.split("/")[1]: x for k, x in r.items() if k.startswith(v + "/")}
+                print(f"{net:11s} {v:9s} {g['dispatch']:9.3f} {g['bank']:6.3f} "
+                      f"{g['batch_nolearn'] - g['bank']:8.3f} {g['step'] - g['step_nolearn']:6.3f} "
+                      f"{g['step']:6.3f} {g['batch']:6.3f}")
     if args.json:
         Path(args.json).write_text(json.dumps(
             {"per_tick_us": results, "repeats": args.repeats, "clock": args.clock}, indent=2))

@@ -35,8 +35,8 @@ from .network import Network
 __all__ = ["ClosedLoopLearner", "error_filter_sos"]
 
 _ndarray = np.ndarray
-_tick = _k.learner_tick
-_tick_vec = _k.learner_tick_vec
+_step = _k.learner_step
+_step_vec = _k.learner_step_vec
 
 
 def error_filter_sos(error_filter: Any) -> np.ndarray:
@@ -154,8 +154,14 @@ class ClosedLoopLearner:
                 "bank_layout": L.LRN_HDR, "bank_layout_len": bank_layout.size,
                 "net_layout": L.LRN_HDR + bank_layout.size, "net_layout_len": net_layout.size}
         header, size = L.LEARNER.build(ints, 0)
-        layout = np.concatenate([header, bank_layout, net_layout])
-        state = np.zeros(size)
+        n = L.LRN_HDR + bank_layout.size + net_layout.size
+        # One buffer [n | layout | state] (the layout's int64 entries stored bit for bit), so
+        # that a step from Python unboxes one array fewer (kernels.learner_step).
+        packed = np.zeros(1 + n + size)
+        packed[0] = n
+        layout = packed[1:1 + n].view(np.int64)
+        layout[:] = np.concatenate([header, bank_layout, net_layout])
+        state = packed[1 + n:]
         views = L.LEARNER.views(header, state)
         views["bank"][:] = bank_state
         views["net"][:] = net_state
@@ -164,7 +170,7 @@ class ClosedLoopLearner:
             views["ef_coef"][:] = sos
         views["scalars"][L.LS_LEARNING] = 1.0
 
-        self._state, self._layout = state, layout
+        self._state, self._layout, self._packed = state, layout, packed
         self._c, self._ef_state, self._scalars = views["c"], views["ef_state"], views["scalars"]
         self._sos = sos
         self._lag = lag
@@ -205,10 +211,9 @@ class ClosedLoopLearner:
         if x.__class__ is not _ndarray or x.dtype is not F64 or x.ndim != 1:
             x = as_float_array(x, "predictors", ndim=1, finite=False)
         if isinstance(error, float):  # also numpy.float64
-            a = _tick(self._state, self._layout, x, error)
+            a = _step(self._packed, x, error)
         else:
-            e = self._error_array(error)
-            a = _tick_vec(self._state, self._layout, x, e)
+            a = _step_vec(self._packed, x, self._error_array(error))
         if not isfinite(a):
             self._raise_tick(x, error)
         return a

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from rtcldl.kernels import _intrinsics, _jit
-from rtcldl.kernels._intrinsics import pow2, view1d, view2d
+from rtcldl.kernels._intrinsics import pow2, view1d, view1d_i64, view2d
 from rtcldl.kernels._jit import kernel
 
 JIT = not numba.config.DISABLE_JIT
@@ -89,6 +89,30 @@ def test_views_of_one_array_alias():
 def test_view1d_of_an_int64_layout():
     lay = np.arange(20, dtype=np.int64)
     assert _int_view_sum(lay, 15, 5) == sum(range(15, 20))
+
+
+@kernel
+def _i64_view_roundtrip(a, off, n):
+    v = view1d_i64(a, off, n)
+    t = 0
+    for i in range(v.shape[0]):
+        t += v[i]
+        v[i] = -v[i]
+    return t, v.shape[0]
+
+
+@pytest.mark.parametrize("off,n", [(0, 0), (0, 4), (3, 5), (9, 1)])
+def test_view1d_i64_reads_and_writes_the_int64_bits_of_its_slice(off, n):
+    a = np.zeros(10)
+    ints = np.arange(100, 110, dtype=np.int64)
+    a.view(np.int64)[:] = ints
+    before = a.copy()
+    assert _i64_view_roundtrip(a, off, n) == (int(ints[off:off + n].sum()), n)
+    want = ints.copy()
+    want[off:off + n] *= -1
+    np.testing.assert_array_equal(a.view(np.int64), want)          # written through, bit for bit
+    outside = np.r_[0:off, off + n:10]
+    np.testing.assert_array_equal(a[outside].view(np.int64), before[outside].view(np.int64))
 
 
 # --- masked vector loads and stores ---------------------------------------------------
@@ -183,12 +207,13 @@ def test_switch_rejects_unknown_names():
 
 @pytest.mark.skipif(not JIT, reason="checks the compiled kernels")
 def test_switch_off_routes_to_scalar_twins_in_a_fresh_interpreter(tmp_path):
-    code = ("from rtcldl.kernels import _jit, _intrinsics as I;"
-            "print(sorted(_jit.INTRINSICS), I.VECTOR, I.backprop_pass_c is I.backprop_pass,"
-            " type(I.view1d).__name__, type(I.pow2).__name__)")
+    code = ("from rtcldl.kernels import _jit, _intrinsics as I, primitives as P;"
+            "print(sorted(_jit.INTRINSICS), I.VECTOR,"
+            " P.backprop_update_c.py_func.__doc__.startswith('``backprop_update`` (``RTCLDL'),"
+            " type(I.view1d).__name__, type(I.view1d_i64).__name__, type(I.pow2).__name__)")
     # its own numba cache: the switch is part of the cache stamp, and flipping the shared
     # cache's stamp would make the next run recompile everything
     env = dict(os.environ, RTCLDL_SIMD="0", NUMBA_CACHE_DIR=str(tmp_path))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True).stdout.split()
-    assert out == ["[]", "False", "True", "CPUDispatcher", "CPUDispatcher"]
+    assert out == ["[]", "False", "True", "CPUDispatcher", "CPUDispatcher", "CPUDispatcher"]

@@ -310,3 +310,24 @@ def _check_no_allocation(rtsys):
                      for _ in range(3)]
             assert min(extra) == (0, 0), extra
         assert lrn.ticks > 4 * 41 * 2 * 50 * 3 - 1 and math.isfinite(out[-1])
+
+
+@pytest.mark.parametrize("vec", [False, True])
+def test_step_through_the_packed_buffer_equals_learner_tick_on_kernel_args(vec):
+    """``ClosedLoopLearner.step`` calls ``learner_step`` on one packed buffer; ``kernel_args``
+    are views into it, so both entry points see and leave the same state, bit for bit."""
+    a, b = (make_learner(m=4, sizes=(6, 3), ef=EF_BA, bias=True) for _ in range(2))
+    rng = np.random.default_rng(4)
+    sb, lb = b.kernel_args
+    for t in range(200):
+        p = rng.normal(size=4)
+        e = rng.normal(size=3) * 0.1 if vec else float(rng.normal() * 0.1)
+        got = a.step(p, e)
+        want = K.learner_tick_vec(sb, lb, p, e) if vec else K.learner_tick(sb, lb, p, e)
+        assert got == want
+    assert a.kernel_args[0].tobytes() == sb.tobytes()
+    assert a.kernel_args[1].tobytes() == lb.tobytes() and a.ticks == 200
+    # the views and the buffer are one memory: a tick through kernel_args shows in step's state
+    sa, la = a.kernel_args
+    K.learner_tick(sa, la, np.zeros(4), 0.0)
+    assert a.ticks == 201

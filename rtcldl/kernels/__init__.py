@@ -39,6 +39,7 @@ from .learner import (
     learner_status,
     learner_tick,
     learner_tick_vec,
+    sos_filter_step,
 )
 from .netapi import layer_views, network_forward, network_learn, network_output, network_run
 from .network import network_apply, network_propagate
@@ -55,7 +56,6 @@ from .primitives import (
     local_update,
     output_deltas,
     sos_bank_step,
-    sos_filter_step,
 )
 
 try:
@@ -96,6 +96,8 @@ from .internal import (  # noqa: E402, F401
     bank_check,
     layer_input,
     learner_clear_status,
+    learner_step,
+    learner_step_vec,
     network_error,
     network_learn_stored,
 )

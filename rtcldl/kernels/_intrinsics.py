@@ -8,9 +8,9 @@ one-line contract says, has a scalar twin and is tested directly
 * finiteness -- ``isfinite``, ``all_finite``, ``absmax``, ``abssum``: tests that
   survive the fastmath flags (always on; plain Python);
 * ``views`` -- ``view1d``/``view2d``: slices of a flat array without reference
-  counting;
-* ``vector`` -- ``vload``/``vstore``/``vsplat``/``vfma`` (eight float64 lanes)
-  and ``backprop_pass_c``, the one loop written with them;
+  counting; ``view1d_i64``: the same, its float64 memory read as int64;
+* ``vector`` -- ``vload``/``vstore``/``vsplat``/``vfma``: eight float64 lanes (used by
+  ``primitives.backprop_update_c``; with ``VECTOR`` False that name is the scalar kernel);
 * ``pow2`` -- ``2**k`` from its bits, for ``tanh_``, the libm-free tanh.
 
 With ``RTCLDL_SIMD=0`` (or ``NUMBA_DISABLE_JIT=1``) every group runs its twin
@@ -126,6 +126,11 @@ if not _COMPILED or "views" not in INTRINSICS:
     def view2d(a, off, n, m):
         """``a[off:off + n*m].reshape(n, m)``."""
         return a[off:off + n * m].reshape((n, m))
+
+    @kernel
+    def view1d_i64(a, off, n):
+        """``a[off:off + n].view(int64)``."""
+        return a[off:off + n].view(np.int64)
 else:
     def _borrowed(context, builder, src, rettype, off, shape, strides):
         out = make_array(rettype)(context, builder)
@@ -165,6 +170,26 @@ else:
             m = args[3]
             return _borrowed(context, builder, src, rettype, args[1], [args[2], m],
                              [builder.mul(m, src.itemsize), src.itemsize])
+
+        return sig, codegen
+
+    @intrinsic
+    def view1d_i64(typingctx, a, off, n):
+        """``a[off:off + n].view(int64)`` of a float64 array, as a borrowed view."""
+        if not (_is_flat(a) and a.dtype == types.float64):
+            return None
+        rettype = types.Array(types.int64, 1, "C")
+        sig = rettype(a, types.intp, types.intp)
+
+        def codegen(context, builder, sig, args):
+            src = make_array(sig.args[0])(context, builder, args[0])
+            out = make_array(rettype)(context, builder)
+            data = builder.bitcast(builder.gep(src.data, [args[1]]),
+                                   context.get_data_type(types.int64).as_pointer())
+            populate_array(out, data=data, shape=cgutils.pack_array(builder, [args[2]]),
+                           strides=cgutils.pack_array(builder, [src.itemsize]),
+                           itemsize=src.itemsize, meminfo=None, parent=None)
+            return out._getvalue()
 
         return sig, codegen
 
@@ -280,49 +305,6 @@ else:
             return builder.call(fn, args)
 
         return sig, codegen
-
-
-@kernel
-def backprop_pass(W, x, d_next, eta, d):
-    """``d = W.T @ d_next`` and ``W += eta * outer(d_next, x)`` in one pass over ``W`` (any layout).
-
-    ``d`` is accumulated from each weight *before* its update, so this equals
-    the two steps one after the other, bit for bit.
-    """
-    n_next, n = W.shape
-    for j in range(n):
-        d[j] = 0.0
-    for k in range(n_next):
-        dk = d_next[k]
-        c = eta * dk
-        for j in range(n):
-            w = W[k, j]
-            d[j] += w * dk
-            W[k, j] = w + c * x[j]
-
-
-if VECTOR:
-    @kernel
-    def backprop_pass_c(W, x, d_next, eta, d):
-        """``backprop_pass`` for C-contiguous arrays, eight columns at a time.
-
-        Each lane does the same multiply-adds in the same order as the scalar
-        loop (``w * d_k + acc`` and ``c * x_j + w``, one rounding each, as LLVM
-        contracts the scalar loop), so both give the same numbers (tested).
-        """
-        n_next, n = W.shape
-        for jb in range(0, n, WIDTH):
-            cnt = n - jb
-            xv = vload(x, jb, cnt)
-            acc = vsplat(0.0)
-            for k in range(n_next):
-                dk = d_next[k]
-                w = vload(W, k * n + jb, cnt)
-                acc = vfma(w, vsplat(dk), acc)
-                vstore(W, k * n + jb, cnt, vfma(xv, vsplat(eta * dk), w))
-            vstore(d, jb, cnt, acc)
-else:
-    backprop_pass_c = backprop_pass   # the scalar twin
 
 
 # --- pow2 and the libm-free tanh -----------------------------------------------------------

@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 
-from ._intrinsics import all_finite, isfinite, view1d, view2d
+from ._intrinsics import all_finite, isfinite, view1d, view1d_i64, view2d
 from ._jit import kernel
 from .layout import (
     BANK_KIND,
@@ -92,7 +92,37 @@ from .layout import (
     _network_output,
 )
 from .network import _forward, network_learn_stored
-from .primitives import _bank_advance, sos_filter_step
+from .primitives import _bank_advance
+
+
+@kernel
+def sos_filter_step(sos, z, x: float, commit: bool) -> float:
+    """One sample through a cascade of biquads (scipy's ``sosfilt`` recursion).
+
+    Parameters
+    ----------
+    sos : (n_sections, 6) float64
+        Sections ``[b0, b1, b2, 1, a1, a2]``.
+    z : (n_sections, 2) float64
+        Transposed direct-form II state; written only if ``commit``.
+    x : float
+        Input sample.
+    commit : bool
+        Keep the step (False lets a caller look at the output first).
+
+    Returns
+    -------
+    float
+        The output sample.
+    """
+    for k in range(sos.shape[0]):
+        y = sos[k, 0] * x + z[k, 0]
+        if commit:
+            z0 = sos[k, 1] * x - sos[k, 4] * y + z[k, 1]
+            z[k, 1] = sos[k, 2] * x - sos[k, 5] * y
+            z[k, 0] = z0
+        x = y
+    return x
 
 
 @kernel
@@ -277,6 +307,27 @@ def learner_tick(state, layout, x, error: float) -> float:
     e = view1d(_learner_arrays(state, layout)[3], LS_ERROR_SLOT, 1)
     e[0] = error
     return _tick(state, layout, x, e)
+
+
+@kernel
+def learner_step(packed, x, error: float) -> float:
+    """``learner_tick`` on a learner's packed buffer ``[n, layout (n int64 entries), state]``.
+
+    ``ClosedLoopLearner.step`` calls this: one array fewer to unbox per call from
+    Python (an array argument costs numba a MemInfo allocation on every call).
+    ``ClosedLoopLearner.kernel_args`` are the two views into that buffer.
+    """
+    n = int(packed[0])
+    return learner_tick(view1d(packed, 1 + n, packed.shape[0] - 1 - n), view1d_i64(packed, 1, n),
+                        x, error)
+
+
+@kernel
+def learner_step_vec(packed, x, e) -> float:
+    """``learner_tick_vec`` on a learner's packed buffer (see ``learner_step``)."""
+    n = int(packed[0])
+    return _checked_tick(view1d(packed, 1 + n, packed.shape[0] - 1 - n), view1d_i64(packed, 1, n),
+                         x, e)
 
 
 @kernel

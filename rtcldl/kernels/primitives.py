@@ -1,16 +1,16 @@
 """The arithmetic: primitives on plain arrays (arrays in, arrays out).
 
-Everything a tick computes is here -- one sample through a filter bank, one
-dense layer's forward pass, deltas and weight update, the activations -- on
-the arrays that the layout accessors (``layout.py``) cut out of the state.
-The walks over layers are in ``network.py``; the sequence of a tick in
-``learner.py``.  The primitives are public, so that a user's ``@njit`` code
-can assemble other topologies from them.  Outputs of a bank are
-channel-major: ``out[c*K + k]`` is channel ``c`` through filter ``k``.
+What a tick computes -- one sample through a filter bank, one dense layer's
+forward pass, deltas and weight update, the activations -- on the arrays that
+the accessors (``layout.py``) cut out of the state; the walks over the layers
+are in ``network.py``, the sequence of a tick (and the error filter's
+``sos_filter_step``) in ``learner.py``.  Public, so that a user's ``@njit``
+code can assemble other topologies.  A bank's output is channel-major:
+``out[c*K + k]`` is channel ``c`` through filter ``k``.
 """
 from __future__ import annotations
 
-from ._intrinsics import backprop_pass, backprop_pass_c, tanh_
+from ._intrinsics import VECTOR, WIDTH, tanh_, vfma, vload, vsplat, vstore
 from ._jit import kernel
 from .layout import ACT_LINEAR, ACT_SIGMOID_CENTERED, ACT_TANH, KIND_IIR
 
@@ -67,36 +67,6 @@ def _bank_advance(kind, coef, zi, x, out):
         sos_bank_step(coef, zi, x, out)
     else:
         delay_bank_step(out, x, out)
-
-
-@kernel
-def sos_filter_step(sos, z, x: float, commit: bool) -> float:
-    """One sample through a cascade of biquads (scipy's ``sosfilt`` recursion).
-
-    Parameters
-    ----------
-    sos : (n_sections, 6) float64
-        Sections ``[b0, b1, b2, 1, a1, a2]``.
-    z : (n_sections, 2) float64
-        Transposed direct-form II state; written only if ``commit``.
-    x : float
-        Input sample.
-    commit : bool
-        Keep the step (False lets a caller look at the output first).
-
-    Returns
-    -------
-    float
-        The output sample.
-    """
-    for k in range(sos.shape[0]):
-        y = sos[k, 0] * x + z[k, 0]
-        if commit:
-            z0 = sos[k, 1] * x - sos[k, 4] * y + z[k, 1]
-            z[k, 1] = sos[k, 2] * x - sos[k, 5] * y
-            z[k, 0] = z0
-        x = y
-    return x
 
 
 # --- activations (codes: ``layout.ACT_*``) -----------------------------------------------
@@ -368,20 +338,45 @@ def backprop_update(W, x, d_next, eta, act, s, y, d):
     d : (n,) float64
         Written: this layer's deltas.
     """
-    backprop_pass(W, x, d_next, eta, d)
-    for j in range(d.shape[0]):
+    n_next, n = W.shape
+    for j in range(n):
+        d[j] = 0.0
+    for k in range(n_next):
+        dk = d_next[k]
+        c = eta * dk
+        for j in range(n):
+            w = W[k, j]
+            d[j] += w * dk
+            W[k, j] = w + c * x[j]
+    for j in range(n):
         d[j] *= activate_derivative(act, s[j], y[j])
 
 
-@kernel
-def backprop_update_c(W, x, d_next, eta, act, s, y, d):
-    """``backprop_update`` for C-contiguous arrays, its pass over ``W`` eight columns at a
-    time (``_intrinsics.backprop_pass_c``): the network kernels use this one.  The same
-    numbers as ``backprop_update`` (tested); with ``RTCLDL_SIMD=0`` the pass is the scalar one.
-    """
-    backprop_pass_c(W, x, d_next, eta, d)
-    for j in range(d.shape[0]):
-        d[j] *= activate_derivative(act, s[j], y[j])
+if VECTOR:
+    @kernel
+    def backprop_update_c(W, x, d_next, eta, act, s, y, d):
+        """``backprop_update`` for C-contiguous arrays, eight columns at a time (the network
+        kernels use this one).  Each lane does the same multiply-adds in the same order as
+        ``backprop_update`` (``w * d_k + acc`` and ``c * x_j + w``, one rounding each, as LLVM
+        contracts the scalar loop), so both give the same numbers (tested)."""
+        n_next, n = W.shape
+        for jb in range(0, n, WIDTH):
+            cnt = n - jb
+            xv = vload(x, jb, cnt)
+            acc = vsplat(0.0)
+            for k in range(n_next):
+                dk = d_next[k]
+                w = vload(W, k * n + jb, cnt)
+                acc = vfma(w, vsplat(dk), acc)
+                vstore(W, k * n + jb, cnt, vfma(xv, vsplat(eta * dk), w))
+            vstore(d, jb, cnt, acc)
+        for j in range(n):
+            d[j] *= activate_derivative(act, s[j], y[j])
+else:
+    @kernel
+    def backprop_update_c(W, x, d_next, eta, act, s, y, d):
+        """``backprop_update`` (``RTCLDL_SIMD=0``: the scalar twin of the eight-lane kernel)."""
+        backprop_update(W, x, d_next, eta, act, s, y, d)
 
 
 @kernel
