@@ -53,7 +53,10 @@ def walk(fn, seen=None):
 
 
 def tick_path():
-    """The functions one scalar-error ``step`` reaches, from ``ClosedLoopLearner.step`` down."""
+    """The functions one scalar-error ``step`` reaches, from ``ClosedLoopLearner.step`` down.
+
+    ``step`` itself is listed, and the walk starts at the kernel it calls: its other calls
+    convert an input that is not yet a float64 vector (``rtcldl._checks``) or raise."""
     import rtcldl
     from rtcldl import kernels
 
@@ -61,7 +64,7 @@ def tick_path():
     step = rtcldl.ClosedLoopLearner.step
     seen[step] = (Path(inspect.getsourcefile(step)).resolve().relative_to(
         Path(rtcldl.__file__).parent.parent).as_posix(), step.__qualname__)
-    walk(kernels.learner_tick, seen)
+    walk(kernels.internal.learner_step, seen)
     return sorted(seen.values())
 
 
@@ -74,7 +77,7 @@ def test_one_tick_reads_through_at_most_four_files():
 
 def test_the_walk_sees_the_arithmetic_and_the_fenced_leaves():
     names = {n for _, n in tick_path()}
-    assert {"learner_tick", "dense_forward", "sos_bank_step", "backprop_update_c", "tanh_",
+    assert {"learner_step", "learner_tick", "dense_forward", "sos_bank_step", "backprop_update_c", "tanh_",
             "view1d"} <= names
 
 

@@ -16,22 +16,26 @@ Reading path of one tick (``lag=1``, scalar error): four files
 ::
 
     rtcldl/learner.py     ClosedLoopLearner.step        (dtype fast path, then:)
-    kernels/learner.py    learner_tick(state, layout, x, E)   (refuses non-finite E / bad x)
-      (this file)           _tick
-                              _learn                     (error filter peek, learn, commit)
-    kernels/network.py          network_learn_stored     (back-propagation + update)
-                                  _output_deltas      -> output_deltas
-                                  _fused_bounds_ok       (can any layer overflow?  no: fused)
-                                  _fused_step, per layer, top down
+    kernels/learner.py    learner_step(packed, x, E)    (the state and layout views of one buffer)
+      (this file)           learner_tick(state, layout, x, E)   (refuses non-finite E / bad x)
+                              _tick
+                                _learn                   (error filter: sos_filter_step, peek;
+                                                          learn; commit)
+    kernels/network.py            network_learn_stored   (back-propagation + update)
+                                    _output_deltas    -> output_deltas
+                                    _fused_bounds_ok     (can any layer overflow?  no: fused)
+                                    _fused_step, per layer, top down
                                                       -> backprop_update_c, dense_update
-                                  [else: _hidden_deltas, network_apply: the plain order with
-                                   exact divergence checks]
-    kernels/primitives.py     _bank_advance           -> sos_bank_step
-                              _forward (network.py)   -> dense_forward -> activate_all
-                              A_P = c . y               (this file)
+                                    [else: _hidden_deltas, network_apply: the plain order
+                                     with exact divergence checks]
+    kernels/primitives.py       _bank_advance         -> sos_bank_step
+                                _forward (network.py) -> dense_forward -> activate_all
+                                A_P = c . y             (this file)
 
-``primitives.py`` holds all the arithmetic (one bank sample, one dense layer,
-the activations); ``network.py`` walks the layers; this file sequences a tick.
+``primitives.py`` holds the arithmetic (one bank sample, one dense layer, the
+activations); ``network.py`` walks the layers; this file sequences a tick and
+holds the error filter's biquad cascade.  ``python tests/test_reading_path.py``
+lists every function one ``step`` reaches (every branch), file by file.
 Beneath them lies the fenced layer, which a reader need not open to follow the
 tick -- each name does what it says:
 
@@ -40,10 +44,9 @@ tick -- each name does what it says:
   ``_bank_arrays``, ``_net_arrays``, ``_layer_arrays``, ``_layer_input``,
   ``_network_output``), plus the status codes and ``_input_status``;
 * ``_intrinsics.py`` -- finiteness tests that survive the fastmath flags,
-  borrowed views (``view1d``/``view2d``), eight-lane vectors and the pass of
-  ``backprop_update_c`` built on them, ``pow2`` and the libm-free ``tanh_``: each
-  with a scalar twin (``RTCLDL_SIMD=0``) and tested directly
-  (``tests/test_intrinsics.py``);
+  borrowed views (``view1d``/``view2d``/``view1d_i64``), the eight-lane vectors
+  of ``backprop_update_c``, ``pow2`` and the libm-free ``tanh_``: each with a
+  scalar twin (``RTCLDL_SIMD=0``) and tested directly (``tests/test_intrinsics.py``);
 * ``_jit.py`` -- the one decorator (``kernel``) and fastmath set.
 
 Off the tick: ``filterbank.py`` (the FilterBank object's kernels),
