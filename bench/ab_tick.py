@@ -104,7 +104,7 @@ def main(argv=None) -> int:
         pkgs[label] = load(f"rtcldl_ab_{label}", old, None, tmp)
 
     T = args.ticks
-    results = {}
+    results, paired = {}, {}
     for net in NETS:
         rng = np.random.default_rng(1)
         P = 0.1 * rng.normal(size=(T, NETS[net][0]))
@@ -153,21 +153,25 @@ def main(argv=None) -> int:
             fn(100)  # compile / warm
         clock = time.thread_time_ns if args.clock == "cpu" else time.perf_counter_ns
         times = {key: [] for key in fns}
-        for _ in range(args.repeats):
-            for key, fn in fns.items():
+        order = list(fns.items())
+        for rep in range(args.repeats):
+            for key, fn in (order if rep % 2 == 0 else order[::-1]):  # no variant always first
                 t0 = clock()
                 fn(T)
                 times[key].append((clock() - t0) / T / 1e3)
         results[net] = {f"{v}/{what}": statistics.median(ts) for (v, what), ts in times.items()}
+        # paired: each repeat's ratio to "all" in that same repeat, then the median of those
+        paired[net] = {f"{v}/{what}": statistics.median(
+            a / b for a, b in zip(ts, times[("all", what)])) for (v, what), ts in times.items()}
 
     print(f"median us per tick ({args.clock} clock) over {args.repeats} repeats of {T} ticks; "
-          "ratio = variant / all")
+          "ratio = median over repeats of (variant / all in the same repeat)")
     print(f"{'net':11s} {'variant':9s} {'step':>8s} {'ratio':>6s} {'batch':>8s} {'ratio':>6s}")
     for net, r in results.items():
         for v in pkgs:
             s, b = r[f"{v}/step"], r[f"{v}/batch"]
-            print(f"{net:11s} {v:9s} {s:8.3f} {s / r['all/step']:6.3f} {b:8.3f} "
-                  f"{b / r['all/batch']:6.3f}")
+            print(f"{net:11s} {v:9s} {s:8.3f} {paired[net][f'{v}/step']:6.3f} {b:8.3f} "
+                  f"{paired[net][f'{v}/batch']:6.3f}")
     if args.parts:
         print(f"\nparts (us per tick): {'dispatch':>9s} {'bank':>6s} {'fwd+chk':>8s} {'learn':>6s} "
               f"{'step':>6s} {'batch':>6s}")
@@ -179,7 +183,8 @@ def main(argv=None) -> int:
                       f"{g['step']:6.3f} {g['batch']:6.3f}")
     if args.json:
         Path(args.json).write_text(json.dumps(
-            {"per_tick_us": results, "repeats": args.repeats, "clock": args.clock}, indent=2))
+            {"per_tick_us": results, "paired_ratio_to_all": paired, "repeats": args.repeats,
+             "clock": args.clock}, indent=2))
     return 0
 
 
