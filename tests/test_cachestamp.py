@@ -51,3 +51,17 @@ def test_no_cache_dir_or_unwritable_is_harmless(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")
     assert _cachestamp.refresh(src, blocker / "sub") is False  # mkdir fails: OSError swallowed
+
+
+def test_the_episode_kernels_cache_follows_the_kernel_sources():
+    # episode_run (rtcldl/sim) links learner_tick (rtcldl/kernels) into its cached code:
+    # its directory's stamp must contain the kernels' stamp, so a kernel edit drops it
+    from pathlib import Path
+
+    from rtcldl import kernels
+    from rtcldl.sim import _episode_kernel
+
+    cache = Path(_episode_kernel.episode_run._cache._cache_path)
+    text = (cache / _cachestamp._STAMP).read_text()
+    assert text.startswith(kernels.CACHE_STAMP)
+    assert "_episode_kernel.py" in text and "network.py" in text

@@ -62,8 +62,10 @@ try:
     _cache_dir = learner_tick._cache._cache_path  # numba internals: best effort
 except AttributeError:  # pragma: no cover - a numba without this attribute
     _cache_dir = None
-_cachestamp.refresh(_Path(__file__).parent, _cache_dir,
-                    extra="intrinsics=" + ",".join(sorted(INTRINSICS)))
+#: What every cached kernel of the package depends on (these sources and the intrinsics in
+#: use); njit code elsewhere in rtcldl that calls these kernels refreshes with it too.
+CACHE_STAMP = _cachestamp.stamp(_Path(__file__).parent, "intrinsics=" + ",".join(sorted(INTRINSICS)))
+_cachestamp.refresh(_Path(__file__).parent, _cache_dir, extra="intrinsics=" + ",".join(sorted(INTRINSICS)))
 del _Path, _cache_dir
 
 ACTIVATIONS = {

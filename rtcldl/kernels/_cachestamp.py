@@ -23,6 +23,12 @@ def _stamp(src_dir: Path, extra: str = "") -> str:
     return "\n".join(lines)
 
 
+def stamp(src_dir: Path, extra: str = "") -> str:
+    """The stamp of the sources in ``src_dir`` (and ``extra``): an ``extra`` for the
+    :func:`refresh` of another package whose kernels call these."""
+    return _stamp(src_dir, extra)
+
+
 def refresh(src_dir: Path, cache_dir: str | Path | None, extra: str = "") -> bool:
     """Drop stale cache files of the kernels in ``src_dir``; True if it dropped any.
 

@@ -309,3 +309,22 @@ def _save(st, x, y, th, wl, wr, head, k, vertex):
     st[ST_HEAD] = float(head)
     st[ST_NWD] = float(k)
     st[ST_VERTEX] = float(vertex)
+
+
+# numba keys a cached kernel on its own file only, but episode_run's machine code contains
+# learner_tick (rtcldl/kernels) and the sensors and line kernels beside it: drop this
+# directory's cache files whenever any of those sources changes (a `git pull`, say).
+def _refresh_cache() -> None:
+    from pathlib import Path
+
+    from rtcldl import kernels
+    from rtcldl.kernels import _cachestamp
+
+    try:
+        cache_dir = episode_run._cache._cache_path  # numba internals: best effort
+    except AttributeError:  # pragma: no cover - a numba without this attribute
+        return
+    _cachestamp.refresh(Path(__file__).parent, cache_dir, extra=kernels.CACHE_STAMP)
+
+
+_refresh_cache()
