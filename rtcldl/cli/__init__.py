@@ -13,7 +13,7 @@ import sys
 from typing import Sequence
 
 # Subcommand modules, in the order ``--help`` lists them.
-_COMMAND_MODULES = ("info", "sim", "analyse", "robot")
+_COMMAND_MODULES = ("info", "sim", "sweep", "analyse", "robot")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -64,6 +64,8 @@ def _fraction(text: str) -> float:
 
 def register(subparsers: Any) -> None:
     """Add the ``sim`` and ``reproduce`` subcommands."""
+    from rtcldl.cli._executor import add_executor_options
+
     p = subparsers.add_parser(
         "sim", help="run one simulated line-follower trial",
         description="Run one line-follower trial (reflex only, or reflex + closed-loop deep "
@@ -105,8 +107,7 @@ def register(subparsers: Any) -> None:
     r.add_argument("--quick", action="store_true", help="a reduced study for a first look (< 60 s)")
     r.add_argument("--preset", choices=_presets(), default="default",
                    help="world parameters (see rtcldl sim --help; default: default)")
-    r.add_argument("--jobs", type=_positive_int, default=2, metavar="N",
-                   help="worker processes (default: 2)")
+    add_executor_options(r, default_jobs=2)
     r.add_argument("--steps", type=_positive_int, default=None,
                    help="steps per trial (default: 10000; 3000 with --quick)")
     r.add_argument("--repeats", type=_positive_int, default=None,
@@ -127,6 +128,7 @@ def run_sim(args: argparse.Namespace) -> int:
     """Run ``rtcldl sim``; returns the exit code."""
     from rtcldl.sim.config import LearnerConfig, SimConfig
     from rtcldl.sim.controllers import PID
+    from rtcldl.sim.summary import Reference, trial_summary
     from rtcldl.sim.track import Track, TrackError
     from rtcldl.sim.trial import make_learner, run_trial
     from rtcldl.sim.world import World
@@ -154,9 +156,8 @@ def run_sim(args: argparse.Namespace) -> int:
 
     reflex = one("reflex")
     result = reflex if args.mode == "reflex" else one(args.mode)
-    ref_mae = reflex.mean_abs_error
-    # no success for a lost trial, nor when the reflex reference itself lost the line
-    succ = result.success_step(ref_mae) if ref_mae > 0 and not reflex.lost_line else None
+    ref = Reference.of(reflex)
+    ref_mae = ref.mean_abs_error
     files: list[str] = []
     if args.out:
         from rtcldl.sim.figures import trajectory_figure, trial_figures
@@ -177,28 +178,12 @@ def run_sim(args: argparse.Namespace) -> int:
                           result.pose, "tab:blue")],
                 os.path.join(args.out, "trajectory_vs_reflex.png"), title=f"track '{track.name}'",
                 track=track))
-    summary = {
-        "mode": args.mode, "steps": args.steps, "steps_run": result.steps_run,
-        "learning_rate": args.learning_rate if args.mode == "learn" else 0.0,
-        "seed": args.seed, "track": track.name, "engine": args.engine, "preset": args.preset,
-        "pid": [args.kp, args.ki, args.kd] if args.mode == "pid" else None,
-        "loop_response": args.loop_response if args.mode == "learn" else None,
-        "rms_error": result.rms_error, "tail_rms_error": result.tail_rms_error,
-        "mean_abs_error": result.mean_abs_error,
-        "line_distance_rms_cm": result.line_distance_rms_cm,
-        "line_distance_max_cm": result.line_distance_max_cm,
-        "success_distance_cm": result.success_distance,
-        "reflex_rms_error": reflex.rms_error, "reflex_tail_rms_error": reflex.tail_rms_error,
-        "reflex_mean_abs_error": ref_mae,
-        "rms_ratio": result.rms_error / reflex.rms_error if reflex.rms_error > 0 else None,
-        "tail_rms_ratio": (result.tail_rms_error / reflex.tail_rms_error
-                           if reflex.tail_rms_error > 0 else None),
-        "success_step": succ, "lost_line": bool(result.lost_line),
-        "reflex_lost_line": bool(reflex.lost_line), "diverged": bool(result.diverged),
-        "final_weight_distance": (result.weight_distance[-1].tolist()
-                                  if len(result.wd_steps) else None),
-        "files": files, "wall_time_s": time.perf_counter() - t0,
-    }
+    summary = trial_summary(result, ref, mode=args.mode, steps=args.steps,
+                            learning_rate=args.learning_rate, seed=args.seed, track=track.name,
+                            engine=args.engine, preset=args.preset, pid=(args.kp, args.ki, args.kd),
+                            loop_response=args.loop_response)
+    succ = summary["success_step"]
+    summary.update(files=files, wall_time_s=time.perf_counter() - t0)
     if args.out:
         with open(os.path.join(args.out, "summary.json"), "w", encoding="utf-8") as fh:
             json.dump(summary, fh, indent=1)
@@ -231,7 +216,9 @@ def run_reproduce(args: argparse.Namespace) -> int:
     """Run ``rtcldl reproduce``; returns the exit code."""
     import shutil
 
+    from rtcldl.cli._executor import executor_args
     from rtcldl.sim.claims import evaluate
+    from rtcldl.sim.executors import ExecutorError
     from rtcldl.sim.report import summarise, to_jsonable, write_results
     from rtcldl.sim.reproduce import full_plan, quick_plan, run_study
     from rtcldl.sim.study_figures import study_figures
@@ -259,7 +246,9 @@ def run_reproduce(args: argparse.Namespace) -> int:
                 bar.total = total
             bar.update(done - bar.n)
     try:
-        study = run_study(plan, jobs=args.jobs, preset=args.preset, progress=progress)
+        study = run_study(plan, **executor_args(args), preset=args.preset, progress=progress)
+    except ExecutorError as exc:
+        return _fail("reproduce", str(exc))
     finally:
         if bar is not None:
             bar.close()

@@ -21,16 +21,16 @@ Experiments (every trial a fresh robot, filter bank and network):
               beside the reflex and the main track's best PID there.
 
 Every trial that is compared with the reflex runs on the same world (track, start, noise
-seed) as its reflex reference.  :func:`run_study` runs the jobs on a process pool
-("spawn": safe everywhere) and returns a typed :class:`~rtcldl.sim.records.Study`;
+seed) as its reflex reference.  :func:`run_study` runs the jobs on local processes or a
+Dask cluster (:mod:`rtcldl.sim.executors`) and returns a typed :class:`~rtcldl.sim.records.Study`;
 :mod:`rtcldl.sim.claims` judges it, :mod:`rtcldl.sim.report` writes it and
 :mod:`rtcldl.sim.figures` draws it.
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
-import os
 import time
 from dataclasses import dataclass
 from typing import Callable, Optional
@@ -298,36 +298,34 @@ def _warm_up(config: SimConfig, lconfig: LearnerConfig) -> None:
               record_every=1)
 
 
-def _worker_init() -> None:
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")  # one BLAS thread per worker: the pool uses the cores
-
-
-def _run_jobs(jobs, pool, config, lconfig, tick) -> list[TrialRecord]:
+def _run_jobs(jobs, executor, config, lconfig, tick) -> list[TrialRecord]:
     work = [(j, config, lconfig) for j in jobs]
+    # longest first (the pool's tail is the last long job); results go back to plan order
     order = sorted(range(len(work)), key=lambda i: -sum(s.steps + s.train_steps for s in jobs[i]))
     out: list[Optional[list[TrialRecord]]] = [None] * len(work)
-    if pool is None:
-        for i in order:
-            out[i] = _run_job(work[i])
-            tick(len(out[i]))
-    else:
-        for i, recs in zip(order, pool.imap(_run_job, [work[i] for i in order], chunksize=1)):
-            out[i] = recs
-            tick(len(recs))
+    for k, recs in executor.imap_unordered(_run_job, [work[i] for i in order]):
+        out[order[k]] = recs
+        tick(len(recs))
     return [r for recs in out for r in recs]
 
 
-def run_study(plan: Plan | None = None, *, jobs: int = 2, preset: str = "default",
+def run_study(plan: Plan | None = None, *, jobs: int | None = 2, dask: str | None = None,
+              preset: str = "default",
               config: SimConfig | None = None, learner_config: LearnerConfig | None = None,
               progress: Callable[[int, int], None] | None = None) -> Study:
-    """Run the PID grid, then every other trial of ``plan``, on ``jobs`` processes.
+    """Run the PID grid, then every other trial of ``plan``, on ``jobs`` processes or a Dask
+    cluster (``dask``: ``"local"`` or a scheduler address; see
+    :func:`rtcldl.sim.executors.make_executor`).  The records do not depend on where they ran.
 
     ``config`` defaults to ``SimConfig.preset(preset)``.  ``progress(done, total)`` is
     called as trials finish.
     """
+    from rtcldl.sim.executors import make_executor
+
     plan = plan or full_plan()
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+    if dask is not None:
+        jobs = None
+    elif isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"jobs must be an int >= 1, got {jobs!r}")
     config = config or SimConfig.preset(preset)
     lconfig = learner_config or LearnerConfig()
@@ -342,20 +340,11 @@ def run_study(plan: Plan | None = None, *, jobs: int = 2, preset: str = "default
         if progress:
             progress(done[0], total)
 
-    pool = None
-    if jobs > 1:
-        import multiprocessing as mp
-
-        _warm_up(config, lconfig)
-        pool = mp.get_context("spawn").Pool(jobs, initializer=_worker_init)
-    try:
-        grid = _run_jobs(g_jobs, pool, config, lconfig, tick)
+    with make_executor(jobs, dask, warm_up=functools.partial(_warm_up, config, lconfig)) as ex:
+        grid = _run_jobs(g_jobs, ex, config, lconfig, tick)
         gains = best_pid(grid, config)
-        records = grid + _run_jobs(plan_jobs(plan, gains), pool, config, lconfig, tick)
-    finally:
-        if pool is not None:
-            pool.terminate()
-            pool.join()
+        records = grid + _run_jobs(plan_jobs(plan, gains), ex, config, lconfig, tick)
+        n_workers = ex.n_workers
     return Study(plan=plan, preset=preset if config == SimConfig.preset(preset) else "custom",
                  config=config, learner_config=lconfig, records=records, pid_gains=gains,
-                 wall_time_s=time.perf_counter() - t0, jobs=jobs)
+                 wall_time_s=time.perf_counter() - t0, jobs=n_workers)

@@ -28,14 +28,19 @@ from typing import Any
 import numpy as np
 
 from rtcldl._checks import as_float, as_int
+from rtcldl.sim.body import ENGINES as _WORLD_ENGINES
 from rtcldl.sim.config import LearnerConfig, SimConfig
 from rtcldl.sim.controllers import PID
 from rtcldl.sim.metrics import mean_abs, rms, sensor_midpoints, success_step, tail_rms
+from rtcldl.sim.track import Raster
 from rtcldl.sim.world import TrackLike, World
 
-__all__ = ["TrialResult", "make_learner", "run_trial", "trial", "MODES"]
+__all__ = ["TrialResult", "make_learner", "run_trial", "trial", "MODES", "ENGINES"]
 
 MODES = ("reflex", "learn", "pid")
+#: The engines :func:`trial` runs (the single place that lists them: sweeps validate
+#: against it). The world's body models; a whole-episode engine adds its name here.
+ENGINES: tuple[str, ...] = tuple(_WORLD_ENGINES)
 
 
 def make_learner(n_predictors: int, learning_rate: float, seed: int,
@@ -310,15 +315,20 @@ def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_ev
 def trial(track: TrackLike = "wavy", mode: str = "learn", learning_rate: float = 1e-2,
           steps: int = 5000, seed: int = 0, engine: str = "kinematic",
           config: SimConfig | None = None, learner_config: LearnerConfig | None = None,
-          record_every: int = 10, kp: float = 1.0, ki: float = 0.0, kd: float = 0.0) -> TrialResult:
+          record_every: int = 10, kp: float = 1.0, ki: float = 0.0, kd: float = 0.0,
+          raster: Raster | None = None) -> TrialResult:
     """Build a world (and a learner for ``mode="learn"``, a :class:`PID` with gains
     ``kp, ki, kd`` for ``mode="pid"``) and run one trial.
 
     The seed sets both the world's noise generator and the network's initial weights.
+    ``raster`` is this track's raster made with this config (re-used across trials, it
+    saves the ~0.1 s of drawing the track; see :class:`World`).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    world = World(config, track=track, engine=engine, seed=seed)
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    world = World(config, track=track, engine=engine, seed=seed, raster=raster)
     learner = None
     if mode == "learn":
         learner = make_learner(world.config.n_predictors, learning_rate, seed, learner_config,
