@@ -199,7 +199,7 @@ def _check_learner(args: TrialArgs) -> None:
         if lc.lag >= 2:
             raise ValueError(f"lag must be 0 or 1 with loop_response={lc.loop_response!r}, got {lc.lag}")
         h = np.zeros(lc.loop_response_len)
-        h[0] = 1.0
+        h[lc.lag] = 1.0  # with lag 1, A_P(t) cannot reach E_t: h[0] = 0
     make_learner(args.config.n_predictors, args.learning_rate, 0, lc, loop_response=h)
 
 
