@@ -129,10 +129,10 @@ def test_a_trial_that_raises_is_recorded_and_retried(tmp_path, capsys, monkeypat
 
     real = sweep._one
 
-    def flaky(settings, track):
+    def flaky(settings, track, refs):
         if settings["seed"] == 1 and settings["learning_rate"] == 1e-3:
             raise FloatingPointError("simulated fault")
-        return real(settings, track)
+        return real(settings, track, refs)
 
     grid = _grid(tmp_path)
     monkeypatch.setattr(sweep, "_one", flaky)

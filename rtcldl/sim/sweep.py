@@ -12,8 +12,8 @@ metrics of a trial depend only on its settings, so every executor gives the same
 (less ``wall_time_s``), in the order the trials happen to finish.
 
 Every trial is compared with the reflex-only run on its world (track, seed, engine, config
-and steps), as ``rtcldl sim`` does: trials that share a world run in the same batch, which
-runs the reference once.
+and steps), as ``rtcldl sim`` does: trials that share a world run in the same batches (up to
+32 trials each), and a batch runs its reference once.
 
 Resume: ``DIR/sweep.json`` records the grid; re-running the same grid on the same ``DIR``
 skips the trials already in ``trials.jsonl``, drops a last line cut short by a kill, and
@@ -21,6 +21,7 @@ refuses a ``DIR`` written by a different grid.
 """
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
@@ -69,7 +70,6 @@ class SweepResult:
 # ----------------------------------------------------------------- in the workers
 _TRACKS: dict[str, Track] = {}
 _RASTERS: "OrderedDict[tuple, Any]" = OrderedDict()
-_REFERENCES: "OrderedDict[tuple, Any]" = OrderedDict()
 
 
 def _lru_put(cache: OrderedDict, key: Any, value: Any, size: int) -> Any:
@@ -90,18 +90,18 @@ def _world(a: TrialArgs, track: Optional[Track]) -> tuple[Track, Any]:
     return track, raster
 
 
-def _one(settings: dict[str, Any], track: Optional[Track]) -> dict[str, Any]:
+def _one(settings: dict[str, Any], track: Optional[Track], refs: dict) -> dict[str, Any]:
     from rtcldl.sim.summary import Reference, trial_summary
     from rtcldl.sim.trial import trial
 
     a = trial_args(settings)
     tr, raster = _world(a, track)
-    ref = _REFERENCES.get(a.world_key)
+    ref = refs.get(a.world_key)
     t0 = time.perf_counter()
     if a.mode == "reflex" or ref is None:
         reflex = trial(tr, "reflex", steps=a.steps, seed=a.seed, engine=a.engine, config=a.config,
                        raster=raster)
-        ref = _lru_put(_REFERENCES, a.world_key, Reference.of(reflex), 256)
+        ref = refs[a.world_key] = Reference.of(reflex)
     if a.mode == "reflex":
         result = reflex
     else:
@@ -120,12 +120,24 @@ def run_batch(batch: list[tuple[int, dict[str, Any], Optional[Track]]]) -> list[
     """Run a batch of ``(index, settings, track or None)`` (in a worker); one dict each,
     ``{"index", "metrics", "wall_time_s"}`` or, for a trial that raised, ``{"index", "error"}``."""
     out = []
-    for index, settings, track in batch:
-        try:
-            res = _one(settings, track)
-        except Exception as exc:  # one bad trial must not cost the others' results
-            res = {"error": f"{type(exc).__name__}: {exc}"}
-        out.append({"index": index, **res})
+    refs: dict = {}  # the reflex reference of each world, run once per batch
+    # pymunk frees its Chipmunk objects from the cyclic GC, and its C calls release the GIL:
+    # a collection in another thread (a Dask worker's event loop) during a step crashed a
+    # worker ("Chipmunk error: ... !space->locked").  So no automatic collection during
+    # the batch; the batch's garbage (all of it young) is collected here, between steps.
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        for index, settings, track in batch:
+            try:
+                res = _one(settings, track, refs)
+            except Exception as exc:  # one bad trial must not cost the others' results
+                res = {"error": f"{type(exc).__name__}: {exc}"}
+            out.append({"index": index, **res})
+    finally:
+        gc.collect(0)
+        if was_enabled:
+            gc.enable()
     return out
 
 
