@@ -181,6 +181,10 @@ class DaskExecutor(Executor):
             self.name = f"dask {address}"
         self.n_workers = max(1, sum(self._client.nthreads().values()))
 
+    def _window(self) -> int:
+        # a task's round trip through the scheduler takes milliseconds: keep many in flight
+        return max(256, 16 * self.n_workers)
+
     def imap_unordered(self, fn, items):
         from distributed import as_completed
         from distributed.scheduler import KilledWorker

@@ -213,8 +213,8 @@ def _prepare(grid: Grid, out: str) -> set[str]:
 
 
 def _batches(grid: Grid, done: set[str], n_workers: int) -> tuple[list[list], dict[int, tuple]]:
-    """The unfinished trials in batches of one world each (largest first); and, per index,
-    its ``(key, point)`` for the records."""
+    """The unfinished trials in batches (longest first); and, per index, its
+    ``(key, point)`` for the records."""
     tracks = {n: t for n, t in grid.tracks().items() if n not in BUILTIN_TRACKS}
     groups: dict[tuple, list] = {}
     meta: dict[int, tuple] = {}
@@ -227,9 +227,21 @@ def _batches(grid: Grid, done: set[str], n_workers: int) -> tuple[list[list], di
         meta[i] = (k, p)
         groups.setdefault(trial_args(s).world_key, []).append((i, s, tracks.get(s["track"])))
         n_todo += 1
+    # about 4 batches per worker (for balance), at most _MAX_BATCH trials each; a batch holds
+    # whole worlds where it can (a world split over batches runs its reference in each)
     size = max(1, min(_MAX_BATCH, math.ceil(n_todo / (4 * n_workers))))
-    batches = [g[j:j + size] for g in groups.values() for j in range(0, len(g), size)]
-    batches.sort(key=lambda b: -sum(s["steps"] for _, s, _ in b))
+    batches: list[list] = []
+    cur: list = []
+    for g in groups.values():
+        for j in range(0, len(g), size):
+            piece = g[j:j + size]
+            if len(cur) + len(piece) > size:
+                batches.append(cur)
+                cur = []
+            cur += piece
+    if cur:
+        batches.append(cur)
+    batches.sort(key=lambda b: -sum(s["steps"] for _, s, _ in b))  # longest first
     return batches, meta
 
 
