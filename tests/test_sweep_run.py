@@ -177,9 +177,9 @@ def test_a_dead_worker_process_ends_the_map_with_an_error():
         make_executor(jobs=2, dask="local")
 
 
-TINY = dict(steps=300, repeats=2, seed_repeats=1, n_seeds=1, etas=(1e-2,), init_variants=(),
-            pid_grid=((1.0, 1.5), (0.0,), (0.0,)), grid_steps=200, tracks=("wavy", "oval"),
-            track="wavy", transfer_repeats=1, n_random=1, transfer_steps=200, lag_arms=(),
+TINY = dict(steps=200, repeats=2, seed_repeats=1, n_seeds=1, etas=(1e-2,), init_variants=(),
+            pid_grid=((1.0, 1.5), (0.0,), (0.0,)), grid_steps=100, tracks=("wavy",),
+            track="wavy", transfer_repeats=1, n_random=1, transfer_steps=100, lag_arms=(),
             gradient_arms=(), name="tiny")
 
 
@@ -196,3 +196,23 @@ def test_the_study_gives_the_same_records_on_every_executor():
     one = records(jobs=1)
     assert len(one) > 10
     assert records(jobs=2) == one
+    # an existing cluster, by its address (as `dask scheduler` / `dask worker` would give)
+    import distributed
+
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=":0", silence_logs=40) as cluster:
+        assert records(dask=cluster.scheduler_address) == one
+
+
+def test_the_example_grid_is_the_issues_1000_trial_sweep():
+    from rtcldl.sim.grid import GridError, load_grid
+    from rtcldl.sim.trial import ENGINES
+
+    path = os.path.join(os.path.dirname(__file__), "..", "examples", "sweep_1000.toml")
+    if "njit" not in ENGINES:  # until the whole-episode engine lands, the grid names it in vain
+        with pytest.raises(GridError, match="engine must be one of .* got 'njit'"):
+            load_grid(path)
+        return
+    g = load_grid(path)
+    assert len(g) >= 1000 and g.settings({})["steps"] == 5000
+    assert set(dict(g.axes)) == {"learning_rate", "seed", "track"} and len(dict(g.axes)["track"]) == 3

@@ -21,6 +21,7 @@ every executor, instead of hanging; results yielded before it stay the caller's.
 from __future__ import annotations
 
 import os
+import warnings
 from typing import Any, Callable, Iterator, Sequence
 
 __all__ = ["Executor", "ExecutorError", "InlineExecutor", "ProcessExecutor", "DaskExecutor",
@@ -179,7 +180,13 @@ class DaskExecutor(Executor):
             except (OSError, TimeoutError, ValueError) as exc:
                 raise ExecutorError(f"cannot reach the Dask scheduler at {address!r}: {exc}") from None
             self.name = f"dask {address}"
-        self.n_workers = max(1, sum(self._client.nthreads().values()))
+        threads = self._client.nthreads()
+        self.n_workers = max(1, sum(threads.values()))
+        if max(threads.values(), default=1) > 1:
+            warnings.warn("Dask workers with more than one thread: a trial's loop holds the GIL "
+                          "(threads add no speed) and pymunk is not safe with trials side by side "
+                          "in one process; start the workers with --nthreads 1", RuntimeWarning,
+                          stacklevel=2)
 
     def _window(self) -> int:
         # a task's round trip through the scheduler takes milliseconds: keep many in flight
