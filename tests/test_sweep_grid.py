@@ -121,7 +121,7 @@ def test_grid_files(tmp_path):
     (tmp_path / "my.csv").write_text("".join(f"{100 * math.cos(t / 10):.3f},{60 * math.sin(t / 10):.3f}\n"
                                              for t in range(63)))
     g = load_grid(p)  # a CSV track is found beside the grid file, whatever the cwd
-    assert len(g) == 2 and g.tracks()["my.csv"].name == "my"
+    assert len(g) == 2 and g.csv_tracks()["my.csv"].name == "my"
     p.write_text("[grid]\nseed = [0, 1\n")
     with pytest.raises(GridError, match="not valid TOML"):
         load_grid(p)

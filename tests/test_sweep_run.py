@@ -2,6 +2,7 @@
 study runner on the same executors."""
 import dataclasses
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -42,9 +43,12 @@ def _metrics(out):
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    """The 4-trial sweep on 2 local processes."""
+    """An 8-trial sweep on 2 local processes, on a built-in track and a CSV track (which the
+    workers get from the grid's process, whatever their working directory)."""
     tmp = tmp_path_factory.mktemp("ref")
-    grid = _grid(tmp)
+    (tmp / "loop.csv").write_text("".join(f"{100 * math.cos(t / 20):.4f},{70 * math.sin(t / 20):.4f}\n"
+                                          for t in range(126)))
+    grid = _grid(tmp, GRID + 'track = ["wavy", "loop.csv"]\n')
     rc = main(["sweep", "--grid", grid, "--out", str(tmp / "jobs2"), "--jobs", "2", "--no-progress"])
     assert rc == 0
     return grid, _metrics(tmp / "jobs2")
@@ -52,13 +56,17 @@ def reference(tmp_path_factory):
 
 def test_a_sweep_reports_what_rtcldl_sim_json_reports(reference, capsys):
     grid, ref = reference
-    assert len(ref) == 4 and sorted(i for i, _, _ in ref.values()) == [0, 1, 2, 3]
-    index, point, m = next(v for v in ref.values() if v[0] == 3)
-    assert point == {"learning_rate": 3e-2, "seed": 1}
-    assert main(["sim", "--steps", "300", "--seed", "1", "--learning-rate", "3e-2", "--json"]) == 0
-    sim = json.loads(capsys.readouterr().out)
-    del sim["files"], sim["wall_time_s"]
-    assert m == sim  # every field, bit for bit
+    assert len(ref) == 8 and sorted(i for i, _, _ in ref.values()) == list(range(8))
+    assert {m["track"] for _, _, m in ref.values()} == {"wavy", "loop"}
+    for track, csv in (("wavy", "wavy"), ("loop", os.path.join(os.path.dirname(grid), "loop.csv"))):
+        index, point, m = next(v for v in ref.values() if v[1]["seed"] == 1 and v[2]["track"] == track
+                               and v[1]["learning_rate"] == 3e-2)
+        assert index == (6 if track == "wavy" else 7)  # the grid's order, the last key fastest
+        assert main(["sim", "--steps", "300", "--seed", "1", "--learning-rate", "3e-2", "--track", csv,
+                     "--json"]) == 0
+        sim = json.loads(capsys.readouterr().out)
+        del sim["files"], sim["wall_time_s"]
+        assert m == sim  # every field, bit for bit
     # learning at 3e-2 beats the reflex within 300 steps on both seeds (the metrics mean something)
     assert all(v[2]["rms_ratio"] < 1 for v in ref.values() if v[1]["learning_rate"] == 3e-2)
 
@@ -67,7 +75,7 @@ def test_dask_local_gives_the_same_metrics_as_two_processes(reference, tmp_path,
     grid, ref = reference
     rc, summary, err = _sweep(capsys, grid, tmp_path / "dask", "--dask", "local")
     assert rc == 0, err
-    assert summary["executor"].startswith("dask LocalCluster") and summary["n_run"] == 4
+    assert summary["executor"].startswith("dask LocalCluster") and summary["n_run"] == 8
     assert _metrics(tmp_path / "dask") == ref
 
 

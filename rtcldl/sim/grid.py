@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import hashlib
 import itertools
 import json
@@ -182,8 +183,19 @@ def trial_args(settings: Mapping[str, Any]) -> TrialArgs:
     return TrialArgs(track=settings["track"], mode=settings["mode"], engine=settings["engine"],
                      preset=settings["preset"], seed=settings["seed"], steps=settings["steps"],
                      learning_rate=lr, kp=settings["kp"], ki=settings["ki"], kd=settings["kd"],
-                     config=SimConfig.preset(settings["preset"], **sim),
-                     learner_config=LearnerConfig(**lrn))
+                     config=_sim_config(settings["preset"], tuple(sorted(sim.items()))),
+                     learner_config=_learner_config(tuple(sorted(lrn.items()))))
+
+
+# The configs are frozen: a grid's many points share a few (building one costs ~0.1 ms).
+@functools.lru_cache(maxsize=1024)
+def _sim_config(preset: str, items: tuple) -> SimConfig:
+    return SimConfig.preset(preset, **dict(items))
+
+
+@functools.lru_cache(maxsize=1024)
+def _learner_config(items: tuple) -> LearnerConfig:
+    return LearnerConfig(**dict(items))
 
 
 def _check_learner(args: TrialArgs) -> None:
@@ -235,11 +247,12 @@ class Grid:
         """A point's full settings: the defaults, then ``[fixed]``, then the point."""
         return {**DEFAULTS, **self.fixed, **point}
 
-    def tracks(self) -> dict[str, Track]:
-        """Every track the grid names, resolved (CSV paths relative to ``base_dir``)."""
+    def csv_tracks(self) -> dict[str, Track]:
+        """The CSV tracks the grid names, loaded (paths relative to ``base_dir``); the
+        workers build the built-in ones themselves."""
         names = {self.fixed.get("track", DEFAULTS["track"])}
         names |= set(dict(self.axes).get("track", ()))
-        return {n: resolve_track(n, self.base_dir) for n in sorted(names)}
+        return {n: resolve_track(n, self.base_dir) for n in sorted(names - set(BUILTIN_TRACKS))}
 
     @property
     def fingerprint(self) -> str:
@@ -306,7 +319,7 @@ def _check_values(grid: Grid) -> None:
 
     def build(settings: dict, where: str) -> None:
         name = settings["track"]
-        if name not in tracks:
+        if name not in tracks and name not in BUILTIN_TRACKS:  # (a built-in one takes ~0.5 s to build)
             try:
                 tracks[name] = resolve_track(name, grid.base_dir)
             except (TrackError, TypeError, OSError) as exc:

@@ -32,7 +32,7 @@ from typing import Any, Callable, Optional
 
 from rtcldl.sim.executors import Executor
 from rtcldl.sim.grid import Grid, TrialArgs, point_key, trial_args
-from rtcldl.sim.track import BUILTIN_TRACKS, Track
+from rtcldl.sim.track import Track
 
 __all__ = ["SweepError", "SweepResult", "run_sweep", "read_trials", "run_batch", "warm_up",
            "engines_of", "TRIALS_FILE", "GRID_FILE"]
@@ -215,7 +215,7 @@ def _prepare(grid: Grid, out: str) -> set[str]:
 def _batches(grid: Grid, done: set[str], n_workers: int) -> tuple[list[list], dict[int, tuple]]:
     """The unfinished trials in batches (longest first); and, per index, its
     ``(key, point)`` for the records."""
-    tracks = {n: t for n, t in grid.tracks().items() if n not in BUILTIN_TRACKS}
+    tracks = grid.csv_tracks()
     groups: dict[tuple, list] = {}
     meta: dict[int, tuple] = {}
     n_todo = 0
