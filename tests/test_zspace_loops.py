@@ -26,7 +26,8 @@ from rtcldl.zspace.loopfile import LoopFileError, load_loop, parse_loop  # noqa:
 from rtcldl.zspace.margins import loop_margins, stable_gain_interval  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = sorted((ROOT / "examples").glob("*.toml"))
+# loop files; the sweep grids (examples/sweep_*.toml) are rtcldl sweep's (tests/test_sweep_run.py)
+EXAMPLES = sorted(p for p in (ROOT / "examples").glob("*.toml") if not p.name.startswith("sweep_"))
 
 
 def _bisect_limit(make, lo=0.0, hi=10.0):

@@ -60,8 +60,12 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
         with make_executor(**executor_args(args),
                            warm_up=functools.partial(warm_up, engines_of(grid))) as ex:
             res = run_sweep(grid, args.out, ex, progress=progress)
-    except (SweepError, ExecutorError, OSError) as exc:
+    except (SweepError, OSError) as exc:
         return _fail(str(exc))
+    except ExecutorError as exc:  # e.g. a worker died: what finished is on disk
+        done = os.path.join(args.out, TRIALS_FILE)
+        return _fail(str(exc) + (f"; the finished trials are in {done}: run the same command to "
+                                 "resume" if os.path.exists(done) else ""))
     except KeyboardInterrupt:
         print(f"rtcldl sweep: interrupted; the finished trials are in "
               f"{os.path.join(args.out, TRIALS_FILE)}: run the same command to resume",
