@@ -83,27 +83,27 @@ def test_resume_after_a_kill_redoes_only_the_missing_trials(reference, tmp_path,
     grid, ref = reference
     full = tmp_path / "full"
     rc, s, _ = _sweep(capsys, grid, full, "--jobs", "1")
-    assert rc == 0 and s["n_run"] == 4 and _metrics(full) == ref
+    assert rc == 0 and s["n_run"] == 8 and _metrics(full) == ref
     lines = (full / TRIALS_FILE).read_bytes().splitlines(keepends=True)
-    assert len(lines) == 4
+    assert len(lines) == 8
     # killed while writing its third line: two whole lines and half of the third
     cut = tmp_path / "cut"
     cut.mkdir()
     shutil.copy(full / GRID_FILE, cut / GRID_FILE)
     (cut / TRIALS_FILE).write_bytes(lines[0] + lines[1] + lines[2][: len(lines[2]) // 2])
     rc, s, _ = _sweep(capsys, grid, cut, "--jobs", "1")
-    assert rc == 0 and (s["n_skipped"], s["n_run"]) == (2, 2)
+    assert rc == 0 and (s["n_skipped"], s["n_run"]) == (2, 6)
     assert _metrics(cut) == ref
     assert (cut / TRIALS_FILE).read_bytes().startswith(lines[0] + lines[1])  # nothing logged is lost
     # run again: nothing left to do
     rc, s, _ = _sweep(capsys, grid, cut, "--jobs", "2")
-    assert rc == 0 and (s["n_skipped"], s["n_run"]) == (4, 0)
+    assert rc == 0 and (s["n_skipped"], s["n_run"]) == (8, 0)
     # a grid's trials.jsonl without its sweep.json (copied alone) resumes too
     alone = tmp_path / "alone"
     alone.mkdir()
     (alone / TRIALS_FILE).write_bytes(lines[3])
     rc, s, _ = _sweep(capsys, grid, alone, "--jobs", "1")
-    assert rc == 0 and s["n_run"] == 3 and _metrics(alone) == ref
+    assert rc == 0 and s["n_run"] == 7 and _metrics(alone) == ref
 
 
 def test_a_directory_of_another_grid_or_a_corrupt_file_is_refused(reference, tmp_path, capsys):
