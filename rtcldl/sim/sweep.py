@@ -80,9 +80,12 @@ def _lru_put(cache: OrderedDict, key: Any, value: Any, size: int) -> Any:
 
 
 def _world(a: TrialArgs, track: Optional[Track]) -> tuple[Track, Any]:
-    """This process's Track and raster for a trial (drawing a track costs ~0.1 s)."""
+    """This process's Track and raster for a trial (building a built-in track and drawing
+    its raster cost ~0.1 s of CPU each: once per process)."""
     if track is None:
-        track = _TRACKS.get(a.track) or _TRACKS.setdefault(a.track, Track.builtin(a.track))
+        track = _TRACKS.get(a.track)
+        if track is None:
+            track = _TRACKS[a.track] = Track.builtin(a.track)
     key = (a.track, a.config)
     raster = _RASTERS.get(key)
     if raster is None:
