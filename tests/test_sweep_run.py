@@ -214,10 +214,10 @@ def test_the_study_gives_the_same_records_on_every_executor():
 
 def test_the_example_grid_is_the_issues_1000_trial_sweep():
     from rtcldl.sim.grid import GridError, load_grid
-    from rtcldl.sim.trial import ENGINES
+    from rtcldl.sim.trial import TRIAL_ENGINES
 
     path = os.path.join(os.path.dirname(__file__), "..", "examples", "sweep_1000.toml")
-    if "njit" not in ENGINES:  # until the whole-episode engine lands, the grid names it in vain
+    if "njit" not in TRIAL_ENGINES:  # until the whole-episode engine lands, the grid names it in vain
         with pytest.raises(GridError, match="engine must be one of .* got 'njit'"):
             load_grid(path)
         return

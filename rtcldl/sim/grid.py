@@ -39,7 +39,7 @@ from typing import Any, Callable, Iterator, Mapping
 from rtcldl.sim.config import PRESETS, LookaheadRow, SimConfig
 from rtcldl.sim.learner_config import LearnerConfig
 from rtcldl.sim.track import BUILTIN_TRACKS, Track, TrackError
-from rtcldl.sim.trial import ENGINES, MODES
+from rtcldl.sim.trial import MODES, TRIAL_ENGINES
 
 __all__ = ["Grid", "GridError", "TrialArgs", "load_grid", "parse_grid", "trial_args", "point_key",
            "TRIAL_KEYS", "DEFAULTS"]
@@ -166,7 +166,7 @@ def trial_args(settings: Mapping[str, Any]) -> TrialArgs:
     """The :class:`TrialArgs` of a full settings dict (JSON form, every trial key set);
     raises ValueError/TypeError from the configs' own checks."""
     _choice("mode", settings["mode"], MODES)
-    _choice("engine", settings["engine"], ENGINES)
+    _choice("engine", settings["engine"], TRIAL_ENGINES)
     _choice("preset", settings["preset"], tuple(PRESETS))
     if settings["seed"] < 0:
         raise ValueError(f"seed must be >= 0, got {settings['seed']!r}")

@@ -15,7 +15,11 @@ Experiments (every trial a fresh robot, filter bank and network):
 ``lag``       learning that pairs E_t with the forward pass of t - k (``lag_arms``), on the
               main track's worlds: for a plant with actuation delay (:mod:`rtcldl.sim.pairing`),
 ``gradient``  the gradient-following learner (``LearnerConfig.loop_response``, e.g. the loop's
-              impulse response measured in the world) on every built-in track's worlds,
+              impulse response measured in the world) on every built-in track's worlds; the
+              arm ``"measured-pid"`` learns on top of the track's best PID reflex, through
+              that loop's measured response (``controller=`` of
+              :func:`~rtcldl.sim.loopresponse.measured_loop_response`, l1-normalised: integral
+              action makes its DC gain 0),
 ``transfer``  learn on the main track (the built-in one), freeze, then run on the other
               built-in tracks and on ``n_random`` seeded random tracks never trained on,
               beside the reflex and the main track's best PID there.
@@ -50,6 +54,8 @@ INIT_VARIANTS: tuple[tuple[str, str, tuple[float, ...]], ...] = (
     ("small hidden U[-0.3, 0.3], zero output", "uniform_symmetric", (0.3, 0.3, 0.0)),
     ("U[-1, 1] hidden, random output U[-0.01, 0.01]", "uniform_symmetric", (1.0, 1.0, 0.01)),
 )
+#: ``Plan.engine``: the pymunk kinematic world, or the whole-episode kernel (bit for bit the same).
+ENGINES = ("kinematic", "njit")
 #: The PID grid (``kp``, ``ki`` per s, ``kd`` in s; gains in units of alpha).
 PID_GRID = ((0.25, 0.35, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0), (0.0, 3.0, 5.0, 10.0, 20.0, 30.0, 50.0),
             (0.0, 0.02, 0.04, 0.07, 0.1, 0.15))
@@ -73,9 +79,16 @@ class Plan:
     n_random: int = 10
     transfer_steps: int = 4000
     lag_arms: tuple[int, ...] = (3,)
-    gradient_arms: tuple[str, ...] = ("measured",)
+    gradient_arms: tuple[str, ...] = ("measured", "measured-pid")
     record_every: int = 25
     name: str = "full"
+    #: ``"kinematic"`` or ``"njit"`` (see :data:`ENGINES`); the ``lag`` and ``gradient``
+    #: arms run on ``"kinematic"`` either way (the njit engine has neither learner).
+    engine: str = "kinematic"
+
+    def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {self.engine!r}")
 
 
 def full_plan() -> Plan:
@@ -116,7 +129,7 @@ def grid_jobs(plan: Plan) -> list[list[TrialSpec]]:
     jobs = []
     for shape in plan.tracks:
         specs = [TrialSpec(exp="grid", mode="pid", pid=tuple(map(float, g)), steps=plan.grid_steps,
-                           **_world_spec(shape, 0)) for g in pts]
+                           engine=plan.engine, **_world_spec(shape, 0)) for g in pts]
         jobs += [specs[i:i + 24] for i in range(0, len(specs), 24)]
     return jobs
 
@@ -148,7 +161,8 @@ def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]]) -> l
                 job += [TrialSpec(exp="lag", mode="learn", eta=MAIN_ETA, net_seed=r, lag=k, steps=s, **w)
                         for k in plan.lag_arms]
             job += [TrialSpec(exp="gradient", mode="learn", eta=MAIN_ETA, net_seed=r, loop_response=g,
-                              steps=s, **w) for g in plan.gradient_arms]
+                              pid=pid_gains[shape] if g == PID_ARM else None, steps=s, **w)
+                    for g in plan.gradient_arms]
             jobs.append(job)
     tests = [(t, None) for t in plan.tracks if t != plan.track] + [("random", k) for k in range(plan.n_random)]
     for r in range(plan.transfer_repeats):
@@ -159,8 +173,19 @@ def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]]) -> l
                                    steps=plan.transfer_steps, **w),
                          TrialSpec(exp="transfer", mode="frozen", eta=MAIN_ETA, net_seed=r,
                                    train_track=plan.track, train_steps=s, steps=plan.transfer_steps, **w)])
-    return jobs
+    return [[dataclasses.replace(t, engine=_engine(plan, t)) for t in job] for job in jobs]
 
+
+def _engine(plan: Plan, spec: TrialSpec) -> str:
+    # the delayed pairing and the loop response have no njit learner (rtcldl.sim.episode)
+    return "kinematic" if spec.lag is not None or spec.loop_response is not None else plan.engine
+
+
+#: The gradient arm that learns on top of the best PID reflex, and the length of that loop's
+#: measured response (the paper preset's best PIDs ring for 80-400 ticks; beyond 150 samples
+#: a longer ``h`` cost 3x the time and changed wavy's tail RMS by < 1 %).
+PID_ARM = "measured-pid"
+PID_ARM_RESPONSE_LEN = 150
 
 _CACHE: dict = {}
 
@@ -200,6 +225,16 @@ def _learner(spec: TrialSpec, config: SimConfig, lconfig: LearnerConfig):
         lconfig = dataclasses.replace(lconfig, init=spec.init[1], init_scale=tuple(spec.init[2]))
     if spec.lag is not None:
         lconfig = dataclasses.replace(lconfig, lag=spec.lag)
+    if spec.loop_response == PID_ARM:
+        from rtcldl.sim.controllers import PID
+        from rtcldl.sim.loopresponse import measured_loop_response
+
+        key = ("h", config, spec.pid)
+        if key not in _CACHE:
+            _CACHE[key] = measured_loop_response(config, PID_ARM_RESPONSE_LEN, normalise="l1",
+                                                 controller=PID(*spec.pid, dt=config.dt))
+        return make_learner(config.n_predictors, spec.eta, spec.net_seed, lconfig, sim_config=config,
+                            loop_response=_CACHE[key])
     if spec.loop_response is not None:
         lconfig = dataclasses.replace(lconfig, loop_response=spec.loop_response)
     return make_learner(config.n_predictors, spec.eta, spec.net_seed, lconfig, sim_config=config)
@@ -208,6 +243,7 @@ def _learner(spec: TrialSpec, config: SimConfig, lconfig: LearnerConfig):
 def _run_job(job: tuple[list[TrialSpec], SimConfig, LearnerConfig]) -> list[TrialRecord]:
     """Run one job (in a worker process); returns its records, success steps attached."""
     from rtcldl.sim.controllers import PID
+    from rtcldl.sim.episode import run_episode
     from rtcldl.sim.trial import run_trial
 
     specs, config, lconfig = job
@@ -218,23 +254,26 @@ def _run_job(job: tuple[list[TrialSpec], SimConfig, LearnerConfig]) -> list[Tria
         t0 = time.perf_counter()
         learner = pid = None
         train_tail, train_lost = None, False
+        run = run_episode if spec.engine == "njit" else run_trial
         if spec.mode == "learn":
             learner = _learner(spec, config, lconfig)
+            if spec.pid is not None:  # learning on top of a PID reflex
+                pid = PID(*spec.pid, dt=config.dt)
         elif spec.mode == "pid":
             pid = PID(*spec.pid, dt=config.dt)
         elif spec.mode == "frozen":
             if trained is None:
                 learner = _learner(spec, config, lconfig)
                 home = dataclasses.replace(spec, shape=spec.train_track, variant=None, start=0.0)
-                res = run_trial(_world(home, config), learner, spec.train_steps,
-                                record_every=spec.train_steps)
+                res = run(_world(home, config), learner, spec.train_steps,
+                          record_every=spec.train_steps)
                 learner.learning = False
                 trained = (learner, res)
             learner, res = trained
             learner.reset()
             train_tail, train_lost = res.tail_rms_error, bool(res.lost_line or res.diverged)
-        res = run_trial(_world(spec, config), learner, spec.steps, controller=pid,
-                        record_every=spec.steps if spec.mode == "frozen" else 25)
+        res = run(_world(spec, config), learner, spec.steps, controller=pid,
+                  record_every=spec.steps if spec.mode == "frozen" else 25)
         rec = TrialRecord(
             spec=spec, steps_run=res.steps_run, rms=res.rms_error, tail_rms=res.tail_rms_error,
             mean_abs=res.mean_abs_error, line_distance_rms_cm=res.line_distance_rms_cm,
@@ -289,6 +328,7 @@ def best_pid(records: list[TrialRecord], config: SimConfig) -> dict[str, tuple[f
 
 def _warm_up(config: SimConfig, lconfig: LearnerConfig) -> None:
     """Compile (or load) every numba kernel once here, so the workers find a warm cache."""
+    from rtcldl.sim.episode import run_episode
     from rtcldl.sim.track import Track
     from rtcldl.sim.trial import make_learner, run_trial
     from rtcldl.sim.world import World
@@ -296,6 +336,7 @@ def _warm_up(config: SimConfig, lconfig: LearnerConfig) -> None:
     world = World(config, track=Track.straight(200.0))
     run_trial(world, make_learner(config.n_predictors, 1e-3, 0, lconfig, sim_config=config), 3,
               record_every=1)
+    run_episode(world, None, 3)  # one compiled specialisation serves every mode
 
 
 def _run_jobs(jobs, executor, config, lconfig, tick) -> list[TrialRecord]:

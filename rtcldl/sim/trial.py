@@ -28,19 +28,18 @@ from typing import Any
 import numpy as np
 
 from rtcldl._checks import as_float, as_int
-from rtcldl.sim.body import ENGINES as _WORLD_ENGINES
 from rtcldl.sim.config import LearnerConfig, SimConfig
 from rtcldl.sim.controllers import PID
 from rtcldl.sim.metrics import mean_abs, rms, sensor_midpoints, success_step, tail_rms
-from rtcldl.sim.track import Raster
+from rtcldl.sim.track import BUILTIN_TRACKS, Raster
 from rtcldl.sim.world import TrackLike, World
 
-__all__ = ["TrialResult", "make_learner", "run_trial", "trial", "MODES", "ENGINES"]
+__all__ = ["TrialResult", "make_learner", "run_trial", "trial", "MODES", "TRIAL_ENGINES"]
 
 MODES = ("reflex", "learn", "pid")
-#: The engines :func:`trial` runs (the single place that lists them: sweeps validate
-#: against it). The world's body models; a whole-episode engine adds its name here.
-ENGINES: tuple[str, ...] = tuple(_WORLD_ENGINES)
+#: ``trial(engine=...)``: the World's bodies, and the whole-episode kernel (the one place
+#: that lists them: sweep grids are checked against it).
+TRIAL_ENGINES = ("kinematic", "dynamic", "njit")
 
 
 def make_learner(n_predictors: int, learning_rate: float, seed: int,
@@ -89,6 +88,16 @@ def make_learner(n_predictors: int, learning_rate: float, seed: int,
                                         loop_response=loop_response, adjoint="incremental")
     return rtcldl.ClosedLoopLearner(bank, net, output_weights=None, error_filter=error_filter,
                                     lag=lc.lag)
+
+
+@functools.lru_cache(maxsize=16)
+def _builtin_parts(name: str, config: SimConfig) -> tuple[Any, Any]:
+    # a built-in track and its raster, once per process and config: drawing them costs
+    # ~0.5 s, a 5000-step trial on the njit engine ~0.05 s (sweeps call trial() many times)
+    from rtcldl.sim.track import Track
+
+    track = Track.builtin(name)
+    return track, track.rasterise(config)
 
 
 @functools.lru_cache(maxsize=8)
@@ -321,20 +330,35 @@ def trial(track: TrackLike = "wavy", mode: str = "learn", learning_rate: float =
     ``kp, ki, kd`` for ``mode="pid"``) and run one trial.
 
     The seed sets both the world's noise generator and the network's initial weights.
-    ``raster`` is this track's raster made with this config (re-used across trials, it
-    saves the ~0.1 s of drawing the track; see :class:`World`).
+    ``engine`` is a body of :data:`rtcldl.sim.body.ENGINES` (``"kinematic"``, ``"dynamic"``)
+    stepped from Python, or ``"njit"``: the whole episode in one compiled kernel
+    (:func:`rtcldl.sim.episode.run_episode`, the kinematic trial bit for bit).
+    ``raster``: this track's raster made with this config, to re-use across trials (a
+    built-in track given by name has its raster cached here anyway; see :class:`World`).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    if engine not in ENGINES:
-        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
-    world = World(config, track=track, engine=engine, seed=seed, raster=raster)
+    if engine not in TRIAL_ENGINES:
+        raise ValueError(f"engine must be one of {TRIAL_ENGINES}, got {engine!r}")
+    njit = engine == "njit"
+    body = "kinematic" if njit else engine
+    if raster is None and isinstance(track, str) and track in BUILTIN_TRACKS:
+        cfg = SimConfig() if config is None else config
+        if not isinstance(cfg, SimConfig):
+            raise TypeError(f"config must be a SimConfig, got {type(cfg).__name__}")
+        tr, raster = _builtin_parts(track, cfg)
+        world = World(cfg, track=tr, engine=body, seed=seed, raster=raster)
+    else:
+        world = World(config, track=track, engine=body, seed=seed, raster=raster)
     learner = None
     if mode == "learn":
         learner = make_learner(world.config.n_predictors, learning_rate, seed, learner_config,
                                sim_config=world.config)
     pid = PID(kp, ki, kd, dt=world.config.dt) if mode == "pid" else None
-    res = run_trial(world, learner, steps, record_every=record_every, mode=mode, controller=pid)
+    run = run_trial
+    if njit:
+        from rtcldl.sim.episode import run_episode as run
+    res = run(world, learner, steps, record_every=record_every, mode=mode, controller=pid)
     if mode != "learn":
         res.learning_rate = 0.0
     return res
