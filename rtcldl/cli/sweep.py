@@ -57,8 +57,8 @@ def run_sweep_cmd(args: argparse.Namespace) -> int:
         def progress(done: int, total: int) -> None:
             bar.update(done - bar.n)
     try:
-        with make_executor(**executor_args(args),
-                           warm_up=functools.partial(warm_up, engines_of(grid))) as ex:
+        with make_executor(**executor_args(args), warm_up=functools.partial(warm_up, engines_of(grid)),
+                           preload=("rtcldl.sim.sweep",)) as ex:
             res = run_sweep(grid, args.out, ex, progress=progress)
     except (SweepError, OSError) as exc:
         return _fail(str(exc))

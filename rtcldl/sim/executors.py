@@ -34,9 +34,13 @@ class ExecutorError(RuntimeError):
     """An executor that cannot start (Dask missing, no scheduler) or lost a worker."""
 
 
-def _worker_init() -> None:
+def _worker_init(preload: tuple[str, ...] = ()) -> None:
+    import importlib
+
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")  # one BLAS thread per worker: the pool uses the cores
+    for name in preload:  # the heavy imports, while this process waits for its first item
+        importlib.import_module(name)
 
 
 def _call(fn: Callable[[Any], Any], index: int, item: Any) -> tuple[int, Any]:
@@ -90,23 +94,30 @@ class InlineExecutor(Executor):
 class ProcessExecutor(Executor):
     """``jobs`` worker processes of this machine (``concurrent.futures``, ``spawn``)."""
 
-    def __init__(self, jobs: int, warm_up: Callable[[], Any] | None = None) -> None:
+    def __init__(self, jobs: int, warm_up: Callable[[], Any] | None = None,
+                 preload: tuple[str, ...] = ()) -> None:
         self.n_workers = jobs
         self.name = f"{jobs} processes"
         self._warm_up = warm_up
+        self._preload = tuple(preload)
         self._pool: Any = None
         self._closed = False
 
     def _start(self) -> None:
         import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures import ProcessPoolExecutor, wait
 
         if self._closed:
             raise ExecutorError("the executor is closed")
-        super()._start()
         if self._pool is None:  # started on first use: a map with nothing to do costs nothing
             self._pool = ProcessPoolExecutor(self.n_workers, mp_context=mp.get_context("spawn"),
-                                             initializer=_worker_init)
+                                             initializer=_worker_init, initargs=(self._preload,))
+            # spawn every worker now, so that their imports overlap the warm-up here (the
+            # items go out after it: on a cold cache the workers then load, not compile)
+            spawned = [self._pool.submit(os.getpid) for _ in range(self.n_workers)]
+            super()._start()
+            wait(spawned)
+        super()._start()
 
     def imap_unordered(self, fn, items):
         from concurrent.futures import FIRST_COMPLETED, wait
@@ -237,13 +248,13 @@ class DaskExecutor(Executor):
 
 def make_executor(jobs: int | None = None, dask: str | None = None, *,
                   warm_up: Callable[[], Any] | None = None,
-                  local_workers: int | None = None) -> Executor:
+                  local_workers: int | None = None, preload: tuple[str, ...] = ()) -> Executor:
     """The executor for ``--jobs N`` or ``--dask ADDRESS`` (give at most one; neither: 1 job).
 
     ``warm_up`` runs here, before the first item goes to other processes of this machine, so
     that they load numba's compiled kernels from the disk cache instead of each compiling
-    them.  The worker processes start on the first map (``dask="local"``: at once).
-    ``local_workers`` sizes ``dask="local"``.
+    them.  The worker processes start on the first map (``dask="local"``: at once) and import
+    the modules of ``preload`` while the warm-up runs.  ``local_workers`` sizes ``dask="local"``.
     """
     if jobs is not None and dask is not None:
         raise ValueError("give jobs or dask, not both")
@@ -256,4 +267,4 @@ def make_executor(jobs: int | None = None, dask: str | None = None, *,
         raise ValueError(f"jobs must be an int >= 1, got {jobs!r}")
     if jobs == 1:
         return InlineExecutor()
-    return ProcessExecutor(jobs, warm_up=warm_up)
+    return ProcessExecutor(jobs, warm_up=warm_up, preload=preload)

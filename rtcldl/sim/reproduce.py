@@ -381,7 +381,8 @@ def run_study(plan: Plan | None = None, *, jobs: int | None = 2, dask: str | Non
         if progress:
             progress(done[0], total)
 
-    with make_executor(jobs, dask, warm_up=functools.partial(_warm_up, config, lconfig)) as ex:
+    with make_executor(jobs, dask, warm_up=functools.partial(_warm_up, config, lconfig),
+                       preload=("rtcldl.sim.reproduce", "rtcldl.sim.trial")) as ex:
         grid = _run_jobs(g_jobs, ex, config, lconfig, tick)
         gains = best_pid(grid, config)
         records = grid + _run_jobs(plan_jobs(plan, gains), ex, config, lconfig, tick)
