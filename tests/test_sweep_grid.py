@@ -107,6 +107,10 @@ def test_malformed_grids_are_refused_naming_the_key(doc, words):
     ({"grid": {"layer_sizes": [[12, 6, 1], [0, 1]]}}, ("layer_sizes = [0, 1]",)),
     ({"grid": {"loop_response": ["none", "guess"]}}, ("loop_response", "'guess'")),
     ({"grid": {"actuation_delay": [0, 500]}}, ("actuation_delay = 500", "actuation_delay must be")),
+    # what the njit engine cannot run, refused before the sweep starts
+    ({"fixed": {"engine": "njit"}, "grid": {"lag": [1, 3]}}, ("[grid] lag = 3", "engine 'njit'", "lag=3")),
+    ({"grid": {"engine": ["kinematic", "njit"], "loop_response": ["none", "measured"]}},
+     ("grid point", "engine 'njit' does not support", "loop_response")),
     # settings fine alone, refused together (the product is checked too)
     ({"grid": {"loop_response": ["none", "measured"], "lag": [1, 3]}},
      ("grid point", "'loop_response': 'measured'", "lag must be 0 or 1")),

@@ -199,8 +199,9 @@ def _learner_config(items: tuple) -> LearnerConfig:
 
 
 def _check_learner(args: TrialArgs) -> None:
-    """Build the learner once (cheap) so that a bad activation, init or layer size is refused
-    now rather than in a worker; a measured loop response is stood in for by a unit pulse."""
+    """Build the learner once (cheap) so that a bad activation, init or layer size, or a learner
+    the njit engine cannot run, is refused now rather than in a worker; a measured loop
+    response is stood in for by a unit pulse."""
     import numpy as np
 
     from rtcldl.sim.trial import make_learner
@@ -212,7 +213,11 @@ def _check_learner(args: TrialArgs) -> None:
             raise ValueError(f"lag must be 0 or 1 with loop_response={lc.loop_response!r}, got {lc.lag}")
         h = np.zeros(lc.loop_response_len)
         h[lc.lag] = 1.0  # with lag 1, A_P(t) cannot reach E_t: h[0] = 0
-    make_learner(args.config.n_predictors, args.learning_rate, 0, lc, loop_response=h)
+    learner = make_learner(args.config.n_predictors, args.learning_rate, 0, lc, loop_response=h)
+    if args.engine == "njit" and args.mode == "learn":
+        from rtcldl.sim.episode import _learner_args  # the njit engine's own rules
+
+        _learner_args(learner)
 
 
 def point_key(settings: Mapping[str, Any]) -> str:
@@ -326,7 +331,8 @@ def _check_values(grid: Grid) -> None:
                 raise GridError(f"{where} track: {exc}") from None
         try:
             args = trial_args(settings)
-            lkey = (args.learner_config, args.config.n_predictors, args.learning_rate)
+            lkey = (args.learner_config, args.config.n_predictors, args.learning_rate, args.engine,
+                    args.mode)
             if lkey not in checked:
                 _check_learner(args)
                 checked.add(lkey)
