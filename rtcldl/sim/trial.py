@@ -31,13 +31,14 @@ from rtcldl._checks import as_float, as_int
 from rtcldl.sim.config import LearnerConfig, SimConfig
 from rtcldl.sim.controllers import PID
 from rtcldl.sim.metrics import mean_abs, rms, sensor_midpoints, success_step, tail_rms
-from rtcldl.sim.track import BUILTIN_TRACKS
+from rtcldl.sim.track import BUILTIN_TRACKS, Raster
 from rtcldl.sim.world import TrackLike, World
 
 __all__ = ["TrialResult", "make_learner", "run_trial", "trial", "MODES", "TRIAL_ENGINES"]
 
 MODES = ("reflex", "learn", "pid")
-#: ``trial(engine=...)``: the World's bodies, and the whole-episode kernel.
+#: ``trial(engine=...)``: the World's bodies, and the whole-episode kernel (the one place
+#: that lists them: sweep grids are checked against it).
 TRIAL_ENGINES = ("kinematic", "dynamic", "njit")
 
 
@@ -323,7 +324,8 @@ def run_trial(world: World, learner: Any = None, steps: int = 5000, *, record_ev
 def trial(track: TrackLike = "wavy", mode: str = "learn", learning_rate: float = 1e-2,
           steps: int = 5000, seed: int = 0, engine: str = "kinematic",
           config: SimConfig | None = None, learner_config: LearnerConfig | None = None,
-          record_every: int = 10, kp: float = 1.0, ki: float = 0.0, kd: float = 0.0) -> TrialResult:
+          record_every: int = 10, kp: float = 1.0, ki: float = 0.0, kd: float = 0.0,
+          raster: Raster | None = None) -> TrialResult:
     """Build a world (and a learner for ``mode="learn"``, a :class:`PID` with gains
     ``kp, ki, kd`` for ``mode="pid"``) and run one trial.
 
@@ -331,6 +333,8 @@ def trial(track: TrackLike = "wavy", mode: str = "learn", learning_rate: float =
     ``engine`` is a body of :data:`rtcldl.sim.body.ENGINES` (``"kinematic"``, ``"dynamic"``)
     stepped from Python, or ``"njit"``: the whole episode in one compiled kernel
     (:func:`rtcldl.sim.episode.run_episode`, the kinematic trial bit for bit).
+    ``raster``: this track's raster made with this config, to re-use across trials (a
+    built-in track given by name has its raster cached here anyway; see :class:`World`).
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -338,14 +342,14 @@ def trial(track: TrackLike = "wavy", mode: str = "learn", learning_rate: float =
         raise ValueError(f"engine must be one of {TRIAL_ENGINES}, got {engine!r}")
     njit = engine == "njit"
     body = "kinematic" if njit else engine
-    if isinstance(track, str) and track in BUILTIN_TRACKS:
+    if raster is None and isinstance(track, str) and track in BUILTIN_TRACKS:
         cfg = SimConfig() if config is None else config
         if not isinstance(cfg, SimConfig):
             raise TypeError(f"config must be a SimConfig, got {type(cfg).__name__}")
         tr, raster = _builtin_parts(track, cfg)
         world = World(cfg, track=tr, engine=body, seed=seed, raster=raster)
     else:
-        world = World(config, track=track, engine=body, seed=seed)
+        world = World(config, track=track, engine=body, seed=seed, raster=raster)
     learner = None
     if mode == "learn":
         learner = make_learner(world.config.n_predictors, learning_rate, seed, learner_config,
