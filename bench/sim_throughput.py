@@ -1,0 +1,69 @@
+"""Section 3: simulation steps per second, learner included, for each trial engine.
+
+``rtcldl.sim.trial.trial(track, mode="learn", steps=N, engine=...)`` timed
+whole (world and learner built, the loop, the result assembled), median over
+repeats, the engines in turns.  ``kinematic`` is the pymunk world stepped
+from Python; ``njit`` is the whole-episode kernel (the plant, the sensors,
+the filter bank, the learner and the metrics in one numba function) once it
+exists; until then its row says it is pending.
+"""
+from __future__ import annotations
+
+import time
+
+from ._timing import MIN_REPEATS, Timed
+from .sizes import Sizes
+from .table import Table
+
+ENGINES = ("kinematic", "njit")
+TRACK = "wavy"
+WHAT = {"kinematic": "pymunk kinematic world + raster sensors (numba) + learner.step, from Python",
+        "njit": "whole-episode kernel: plant, sensors with noise, filter bank, learner, metrics in one njit call"}
+
+
+def _probe(engine: str) -> str | None:
+    """None if ``trial`` runs with ``engine``; else why not (and warm its compiled code)."""
+    from rtcldl.sim.trial import trial
+
+    try:
+        trial(TRACK, mode="learn", steps=20, engine=engine, seed=0)
+    except ValueError as exc:
+        if "engine" in str(exc):
+            return f"pending (engine {engine} absent)"
+        raise
+    return None
+
+
+def run(sizes: Sizes, clock=time.perf_counter) -> tuple[Table, dict]:
+    from rtcldl.sim.trial import trial
+
+    repeats = max(sizes.sim_repeats, MIN_REPEATS)
+    absent = {e: _probe(e) for e in ENGINES}
+    live = [e for e in ENGINES if absent[e] is None]
+    total = {e: Timed() for e in live}
+    loop = {e: Timed() for e in live}
+    steps_run = {e: [] for e in live}
+    for r in range(repeats):
+        for e in live:  # in turns, so a slow spell of the machine hits both
+            t0 = clock()
+            res = trial(TRACK, mode="learn", steps=sizes.sim_steps, engine=e, seed=r)
+            dt = clock() - t0
+            n = res.steps_run
+            steps_run[e].append(n)
+            total[e].samples.append(dt / n)
+            loop[e].samples.append(res.wall_time_s / n if res.wall_time_s > 0 else dt / n)
+    tab = Table("Simulation throughput (one trial, learner included, one core)",
+                ["engine", "steps/s (whole trial call)", "steps/s (loop only)", "µs per step", "what runs"])
+    data = {}
+    for e in ENGINES:
+        if e in live:
+            tab.add(e, 1 / total[e].median, 1 / loop[e].median, total[e].median * 1e6, WHAT[e])
+            data[e] = {"steps_per_s": 1 / total[e].median, "loop_steps_per_s": 1 / loop[e].median,
+                       "us_per_step": total[e].median * 1e6, "steps_run": steps_run[e]}
+        else:
+            tab.add(e, None, None, None, absent[e])
+            data[e] = {"absent": absent[e]}
+    tab.notes.append(f"`trial('{TRACK}', mode='learn', steps={sizes.sim_steps}, engine=..., seed=r)` "
+                     f"for seeds r = 0..{repeats - 1}, engines in turns; medians. \"Loop only\" is the "
+                     f"trial's own `wall_time_s` (without building the world and the result).")
+    return tab, data
