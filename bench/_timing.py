@@ -13,6 +13,11 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 MIN_REPEATS = 5
+#: The clock of every timing (nanoseconds): wall time by default, what a control loop sees.
+#: ``bench/run.py --clock cpu`` swaps in this process's CPU time, which other jobs on a shared
+#: machine barely move (but which misses time FCL's worker threads spend blocked).
+CLOCKS = {"wall": time.perf_counter_ns, "cpu": time.process_time_ns}
+clock_name = "wall"
 
 
 @dataclass
@@ -40,7 +45,7 @@ class Timed:
 
 def interleaved(fns: dict[str, Callable[[int], object]], units: dict[str, int], repeats: int,
                 warm: dict[str, int] | None = None,
-                clock: Callable[[], int] = time.perf_counter_ns) -> dict[str, Timed]:
+                clock: Callable[[], int] | None = None) -> dict[str, Timed]:
     """Time ``fn(units[name])`` for every entry, ``repeats`` times, in turns.
 
     Parameters
@@ -54,8 +59,8 @@ def interleaved(fns: dict[str, Callable[[int], object]], units: dict[str, int], 
     warm : dict of name -> int, optional
         Units run once before timing (compilation, caches); default
         ``min(units, 100)``.
-    clock : callable returning nanoseconds
-        Injected in tests; ``time.perf_counter_ns`` by default.
+    clock : callable returning nanoseconds, optional
+        Injected in tests; default ``CLOCKS[clock_name]``.
 
     Returns
     -------
@@ -67,6 +72,7 @@ def interleaved(fns: dict[str, Callable[[int], object]], units: dict[str, int], 
     missing = set(fns) - set(units)
     if missing:
         raise ValueError(f"units: no count for {sorted(missing)}")
+    clock = clock or CLOCKS[clock_name]
     for name, fn in fns.items():
         fn((warm or {}).get(name, min(units[name], 100)))
     out = {name: Timed() for name in fns}

@@ -39,6 +39,7 @@ if __package__ in (None, ""):  # run as a script: make `bench` importable as a p
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench import (  # noqa: E402
+    _timing,
     cold_start,
     learner_tick,
     plots,
@@ -81,7 +82,7 @@ def machine() -> dict:
 def run_sections(sizes: Sizes, only: tuple[str, ...] = SECTIONS, log=print) -> tuple[list[Table], dict]:
     """Run the chosen sections; return their tables (targets last) and all figures."""
     tables: list[Table] = []
-    data: dict = {"machine": machine(), "sizes": sizes.__dict__.copy()}
+    data: dict = {"machine": machine(), "sizes": sizes.__dict__.copy(), "clock": _timing.clock_name}
     t_all = time.perf_counter()
 
     def section(name, fn):
@@ -106,6 +107,11 @@ def run_sections(sizes: Sizes, only: tuple[str, ...] = SECTIONS, log=print) -> t
         if r:
             tables.append(r[0])
             data[name] = r[1]
+        if name == "sim" and r and "absent" not in data["sim"].get("njit", {}):
+            parts = sim_throughput.episode_parts(sizes)
+            if parts:
+                tables.append(parts[0])
+                data["sim_parts"] = parts[1]
     if sizes.sweep:
         r = section("sweep", lambda: sweep_time.run(5))
         if r:
@@ -127,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", default=",".join(SECTIONS),
                     help="comma-separated sections: " + ", ".join(SECTIONS))
     ap.add_argument("--repeats", type=int, help="override the rounds of every timing (>= 5)")
+    ap.add_argument("--clock", choices=tuple(_timing.CLOCKS), default="wall",
+                    help="wall (default): perf_counter; cpu: this process's CPU time (robust to other "
+                         "jobs on a shared machine; misses the time threads spend blocked)")
     args = ap.parse_args(argv)
     only = tuple(s.strip() for s in args.only.split(",") if s.strip())
     unknown = sorted(set(only) - set(SECTIONS))
@@ -137,12 +146,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.repeats < 5:
             ap.error(f"--repeats must be >= 5, got {args.repeats}")
         sizes = Sizes(**{**sizes.__dict__, "repeats": args.repeats})
-    tables, data = run_sections(sizes, only)
+    old, _timing.clock_name = _timing.clock_name, args.clock
+    try:
+        tables, data = run_sections(sizes, only)
+    finally:
+        _timing.clock_name = old
     m = data["machine"]
     print(f"## rtcldl benchmark, {m['date_utc']}\n\n{m['cpu']}, {m['cores']} cores; Python {m['python']}, "
           f"NumPy {m['numpy']}, numba {m['numba']}; load average at start {m['load_average']}; "
           f"{'--smoke' if args.smoke else '--quick' if args.quick else 'full run'}, "
-          f"{data['seconds']:.0f} s.\n")
+          f"{data['seconds']:.0f} s; clock: {args.clock}.\n")
     for t in tables:
         print(t.markdown())
     if args.json:

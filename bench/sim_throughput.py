@@ -6,9 +6,15 @@ repeats, the engines in turns.  ``kinematic`` is the pymunk world stepped
 from Python; ``njit`` is the whole-episode kernel (the plant, the sensors,
 the filter bank, the learner and the metrics in one numba function) once it
 exists; until then its row says it is pending.
+
+When ``bench/episode.py`` (the episode kernel's own bench) is there, its
+breakdown of an njit trial on a prebuilt world (``measure``: the episode, the
+same without a learner, the compiled loop alone, the noise draw, the metrics)
+is added as a second table: where an njit step's time goes.
 """
 from __future__ import annotations
 
+import statistics
 import time
 
 from ._timing import MIN_REPEATS, Timed
@@ -53,17 +59,42 @@ def run(sizes: Sizes, clock=time.perf_counter) -> tuple[Table, dict]:
             total[e].samples.append(dt / n)
             loop[e].samples.append(res.wall_time_s / n if res.wall_time_s > 0 else dt / n)
     tab = Table("Simulation throughput (one trial, learner included, one core)",
-                ["engine", "steps/s (whole trial call)", "steps/s (loop only)", "µs per step", "what runs"])
+                ["engine", "steps/s (whole trial call)", "steps/s (loop only)", "µs per step",
+                 "s per trial outside the loop", "what runs"])
     data = {}
     for e in ENGINES:
         if e in live:
-            tab.add(e, 1 / total[e].median, 1 / loop[e].median, total[e].median * 1e6, WHAT[e])
+            n = statistics.median(steps_run[e])
+            outside = (total[e].median - loop[e].median) * n  # building world + learner, the result
+            tab.add(e, 1 / total[e].median, 1 / loop[e].median, total[e].median * 1e6, outside, WHAT[e])
             data[e] = {"steps_per_s": 1 / total[e].median, "loop_steps_per_s": 1 / loop[e].median,
-                       "us_per_step": total[e].median * 1e6, "steps_run": steps_run[e]}
+                       "us_per_step": total[e].median * 1e6, "outside_loop_s": outside,
+                       "steps_run": steps_run[e]}
         else:
-            tab.add(e, None, None, None, absent[e])
+            tab.add(e, None, None, None, None, absent[e])
             data[e] = {"absent": absent[e]}
     tab.notes.append(f"`trial('{TRACK}', mode='learn', steps={sizes.sim_steps}, engine=..., seed=r)` "
                      f"for seeds r = 0..{repeats - 1}, engines in turns; medians. \"Loop only\" is the "
                      f"trial's own `wall_time_s` (without building the world and the result).")
     return tab, data
+
+
+def episode_parts(sizes: Sizes) -> tuple[Table, dict] | None:
+    """``bench/episode.py``'s breakdown of an njit trial, if that module and the engine exist."""
+    try:
+        from . import episode
+    except ImportError:
+        return None
+    r = episode.measure(steps=sizes.sim_steps, repeats=max(sizes.sim_repeats, MIN_REPEATS))
+    tab = Table("Where an njit simulation step goes (prebuilt world, `bench/episode.py`)",
+                ["part", "steps/s", "µs per step"])
+    labels = {"njit": "run_episode with the learner (noise draw + kernel + metrics)",
+              "pymunk": "run_trial on the pymunk kinematic world (same world, same learner)",
+              "reflex": "run_episode without a learner (plant + sensors + noise)",
+              "kernel": "the compiled loop alone (noise pre-drawn)", "noise": "drawing the noise",
+              "metrics": "the line distance after the run"}
+    for k, label in labels.items():
+        if k in r["us_per_step"]:
+            tab.add(label, r["steps_per_s"].get(k), r["us_per_step"][k])
+    tab.notes.append(f"Medians of {r['repeats']} repeats of {r['steps']} steps, entries in turns.")
+    return tab, r

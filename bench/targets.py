@@ -47,6 +47,19 @@ def floor_ratio(data: dict, net: str) -> tuple[float | None, str]:
     return None, ""
 
 
+def episode_rate(data: dict) -> tuple[float | None, str]:
+    """Steps/s of the njit engine: a trial on a prebuilt world (noise, kernel, metrics) if
+    ``bench/episode.py`` measured it, else the trial's own loop time; building the world is
+    a per-trial cost outside the kernel (shown in the throughput table)."""
+    v = _get(data, "sim_parts", "steps_per_s", "njit")
+    if v:
+        return v, "run_episode on a prebuilt world: noise, kernel, metrics"
+    v = _get(data, "sim", "njit", "loop_steps_per_s")
+    if v:
+        return v, "trial loop: noise and kernel"
+    return None, ""
+
+
 def build(data: dict) -> Table:
     tab = Table("Targets (this 2-core machine; ratios measured side by side)",
                 ["what", "measured", "target", "verdict"])
@@ -68,10 +81,8 @@ def build(data: dict) -> Table:
         _row(tab, f"batch kernel per tick vs floor, {net} net", r,
              r is not None and f"{r:.2f}× the floor ({src})", "≤ 2× the floor", r is not None and r <= 2,
              "scaling not measured")
-    sps = _get(data, "sim", "njit", "steps_per_s")
-    loop = _get(data, "sim", "njit", "loop_steps_per_s")
-    _row(tab, "whole-episode kernel, simulation net", sps,
-         sps is not None and f"{sps:,.0f} steps/s (whole trial call; loop only {loop:,.0f})",
+    sps, how = episode_rate(data)
+    _row(tab, "whole-episode kernel, simulation net", sps, sps is not None and f"{sps:,.0f} steps/s ({how})",
          "≥ 500,000 steps/s per core", sps is not None and sps >= 5e5, _absent(data, "sim", "njit"))
     s = _get(data, "sweep", "seconds")
     _row(tab, "1020-trial sweep (10 η × 34 seeds × 3 tracks, 5000 steps), njit, --jobs 2", s,

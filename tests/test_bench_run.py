@@ -95,7 +95,8 @@ def test_profile_scaling_and_sim(smoke):
     kin = next(r for r in sim.rows if r[0] == "kinematic")
     assert positive(kin[1]) and positive(kin[2])
     njit = next(r for r in sim.rows if r[0] == "njit")
-    assert positive(njit[1]) or "pending" in njit[4]
+    assert positive(njit[1]) or "pending" in njit[-1]
+    assert len(sim.columns) == 6 and all(len(r) == 6 for r in sim.rows)
 
 
 def test_targets_table(smoke):
