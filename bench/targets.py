@@ -85,7 +85,8 @@ def build(data: dict) -> Table:
     _row(tab, "whole-episode kernel, simulation net", sps, sps is not None and f"{sps:,.0f} steps/s ({how})",
          "≥ 500,000 steps/s per core", sps is not None and sps >= 5e5, _absent(data, "sim", "njit"))
     s = _get(data, "sweep", "seconds")
-    _row(tab, "1020-trial sweep (10 η × 34 seeds × 3 tracks, 5000 steps), njit, --jobs 2", s,
+    n = _get(data, "sweep", "trials")
+    _row(tab, f"{n[0] if n else 1005}-trial sweep (5 η × 67 seeds × 3 tracks, 5000 steps), njit, --jobs 2", s,
          s is not None and f"{s:.1f} s", "≤ 10 s (1000 trials)", s is not None and s <= 10,
          _absent(data, "sweep"))
     return tab
