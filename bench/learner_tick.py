@@ -141,7 +141,8 @@ def dispatch_profile(sizes: Sizes) -> tuple[Table, dict]:
     * the raw kernel ``rtcldl.kernels.learner_tick`` from Python;
     * ``step`` (the raw kernel plus the wrapper's checks);
     * the batch kernel with learning on and with learning off (filter bank +
-      forward only): the learning step's share.
+      forward only): the learning step's share;
+    * the filter bank alone in its batch kernel (``FilterBank.run``).
     """
     from numba import njit
 
@@ -164,6 +165,7 @@ def dispatch_profile(sizes: Sizes) -> tuple[Table, dict]:
         nolearn = make(spec)
         nolearn.learning = False
         learn = make(spec)
+        bank = make(spec).filterbank
 
         def f_empty(n):
             for t in range(n):
@@ -181,7 +183,8 @@ def dispatch_profile(sizes: Sizes) -> tuple[Table, dict]:
                "raw kernel learner_tick from Python": f_kernel,
                "ClosedLoopLearner.step": f_step,
                "batch kernel, learning on": lambda n: learn.run(P[:n], E[:n]),
-               "batch kernel, learning off (bank + forward)": lambda n: nolearn.run(P[:n], E[:n])}
+               "batch kernel, learning off (bank + forward)": lambda n: nolearn.run(P[:n], E[:n]),
+               "batch filter bank alone (FilterBank.run)": lambda n: bank.run(P[:n])}
         times = interleaved(fns, {k: sizes.ticks for k in fns}, sizes.repeats)
         for k, v in times.items():
             tab.add(name, k, v.median * 1e6)

@@ -110,7 +110,23 @@ def run(sizes: Sizes) -> tuple[Table, dict]:
         f"(np.dot on the same vectors, one Python call each: {rate['numpy'] / 1e9:.2f} GFLOP/s). "
         f"FLOP per tick: 9 per filter, 2 per weight forward, 2 per weight update, 2 per weight above "
         f"layer 0 for W^T delta. Medians of {sizes.repeats} interleaved repeats of {sizes.scaling_ticks} ticks.")
-    return tab, {"dot_rate_flops": rate, "points": points, "measured_at": time.time()}
+    slope = per_layer(points)
+    if slope:
+        tab.notes.append(f"Each 11 x 11 hidden layer adds {slope['batch_us']:.3f} µs to the batch tick and "
+                         f"{slope['step_us']:.3f} µs to the step (least-squares slope over depths >= 2), "
+                         f"against a floor of {slope['floor_us']:.3f} µs ({slope['flops']} FLOP).")
+    return tab, {"dot_rate_flops": rate, "points": points, "per_layer": slope, "measured_at": time.time()}
+
+
+def per_layer(points: list[dict]) -> dict | None:
+    """Cost of one more 11 x 11 hidden layer: slopes over the depth series (depth >= 2)."""
+    pts = [p for p in points if p["series"] == "depth" and p["x"] >= 2]
+    if len(pts) < 2:
+        return None
+    x = np.array([p["x"] for p in pts], float)
+    out = {k: float(np.polyfit(x, [p[k] for p in pts], 1)[0]) for k in ("batch_us", "step_us", "floor_us")}
+    out["flops"] = 6 * 11 * 11  # forward, W^T delta and update of one 11 x 11 layer
+    return out
 
 
 def plot(data: dict, path) -> None:

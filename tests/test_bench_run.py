@@ -84,7 +84,7 @@ def test_tick_tables(smoke):
 def test_profile_scaling_and_sim(smoke):
     tables, data = smoke
     prof = tables["Where a tick goes (profile)"]
-    assert len(prof.rows) == 10 and all(positive(r[2]) for r in prof.rows)
+    assert len(prof.rows) == 12 and all(positive(r[2]) for r in prof.rows)
     sc = tables["Scaling: time per tick against network size"]
     n = len(SMOKE.scaling_inputs) + len(SMOKE.scaling_depths)
     assert len(sc.rows) == n
