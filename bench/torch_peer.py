@@ -23,8 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-INSTALL = ("pip install torch (the CPU build: pip install torch --index-url "
-           "https://download.pytorch.org/whl/cpu)")
+INSTALL = "pip install torch (bench-only; the CPU-only build is enough and much smaller)"
 
 
 def available() -> str | None:
