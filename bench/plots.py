@@ -14,7 +14,7 @@ def tick_bars(data: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     nets = list(data["tick"])
-    fig, axes = plt.subplots(1, len(nets), figsize=(6 * len(nets), 4), squeeze=False)
+    fig, axes = plt.subplots(1, len(nets), figsize=(7 * len(nets), 4), squeeze=False, sharey=True)
     for ax, net in zip(axes[0], nets):
         ent = {k: v for k, v in data["tick"][net]["entries"].items() if "us" in v}
         names = [LABEL[k] for k in ent]
@@ -22,7 +22,9 @@ def tick_bars(data: dict, path: Path) -> None:
         for y, v in enumerate(ent.values()):
             ax.text(v["us"], y, f" {v['us']:.3g} µs ({v['ratio_to_step']:.3g}×)", va="center", fontsize=8)
         ax.set_xscale("log")
-        ax.invert_yaxis()
+        ax.set_xlim(right=max(v["us"] for v in ent.values()) * 40)  # room for the labels
+        if ax is axes[0][0]:
+            ax.invert_yaxis()
         ax.set_xlabel("µs per tick (log)")
         ax.set_title(f"{net} net: {data['tick'][net]['net']}", fontsize=9)
     fig.tight_layout()
