@@ -86,15 +86,18 @@ def episode_parts(sizes: Sizes) -> tuple[Table, dict] | None:
     except ImportError:
         return None
     r = episode.measure(steps=sizes.sim_steps, repeats=max(sizes.sim_repeats, MIN_REPEATS))
+    wall = r.get("wall_steps_per_s", r.get("steps_per_s", {}))
+    cpu = r.get("cpu_steps_per_s", {})
     tab = Table("Where an njit simulation step goes (prebuilt world, `bench/episode.py`)",
-                ["part", "steps/s", "µs per step"])
-    labels = {"njit": "run_episode with the learner (noise draw + kernel + metrics)",
+                ["part", "steps/s (wall)", "steps/s (CPU time)", "µs per step (CPU time)"])
+    labels = {"njit": "run_episode with the learner (the whole trial in the kernel, metrics included)",
               "pymunk": "run_trial on the pymunk kinematic world (same world, same learner)",
               "reflex": "run_episode without a learner (plant + sensors + noise)",
-              "kernel": "the compiled loop alone (noise pre-drawn)", "noise": "drawing the noise",
-              "metrics": "the line distance after the run"}
+              "learner": "the learner's batch kernel alone on the trial's own inputs",
+              "kernel": "the compiled loop alone"}
     for k, label in labels.items():
-        if k in r["us_per_step"]:
-            tab.add(label, r["steps_per_s"].get(k), r["us_per_step"][k])
+        if k in wall or k in cpu:
+            c = cpu.get(k)
+            tab.add(label, wall.get(k), c, 1e6 / c if c else None)
     tab.notes.append(f"Medians of {r['repeats']} repeats of {r['steps']} steps, entries in turns.")
     return tab, r

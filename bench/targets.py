@@ -51,7 +51,7 @@ def episode_rate(data: dict) -> tuple[float | None, str]:
     """Steps/s of the njit engine: a trial on a prebuilt world (noise, kernel, metrics) if
     ``bench/episode.py`` measured it, else the trial's own loop time; building the world is
     a per-trial cost outside the kernel (shown in the throughput table)."""
-    v = _get(data, "sim_parts", "steps_per_s", "njit")
+    v = _get(data, "sim_parts", "wall_steps_per_s", "njit") or _get(data, "sim_parts", "steps_per_s", "njit")
     if v:
         return v, "run_episode on a prebuilt world: noise, kernel, metrics"
     v = _get(data, "sim", "njit", "loop_steps_per_s")
