@@ -88,7 +88,7 @@ def run(sizes: Sizes) -> tuple[Table, dict]:
         how = f"median over {len(runs)} runs of {sizes.robot_steps} ticks at 30 Hz (wall clock)"
         for key, label in (("tick_ms_p50", "loop tick, host compute, per-run median"),
                            ("tick_ms_p99", "loop tick, host compute, per-run p99"),
-                           ("period_jitter_ms_p99", "period jitter |period - 33.3 ms|, per-run p99")):
+                           ("period_jitter_ms_p99", "period jitter (abs(period - 33.3 ms)), per-run p99")):
             v = statistics.median(float(r[key]) for r in runs)
             data[key] = v
             tab.add(label, v, how)
