@@ -171,3 +171,11 @@ def test_gradient_arm_on_every_track(study):
     assert lost["lost"] == 1 and math.isinf(lost["tail_ratio"]["max"])
     text = render(study, evaluate(study), summarise(study), [], 1.0)
     assert "gradient-following learner on every built-in track" in text
+
+
+def test_results_state_the_noise_floor_of_E(study):
+    # paper preset: 1 % noise on error-sensor gains of 0.2 -> sqrt(2) * 0.002 RMS in E
+    text = render(study, evaluate(study), summarise(study), [], 1.0)
+    line = next(x for x in text.splitlines() if x.startswith("Noise floor"))
+    assert "a floor of 0.00283 RMS" in line
+    assert all(f"{t} " in line for t in TINY.tracks)

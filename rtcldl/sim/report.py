@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from rtcldl.sim.claims import fmt, main_trials, pid_vs_learn
+from rtcldl.sim.claims import TAIL_VS_PID, fmt, main_trials, pid_vs_learn
 from rtcldl.sim.records import MAIN_ETA, ClaimResult, Study, quantiles, select
 
 __all__ = ["summarise", "write_results", "to_jsonable"]
@@ -148,6 +148,17 @@ def _config_lines(study: Study) -> list[str]:
             f"(distance <= {c.error_half_spacing:g} cm), and cannot come before step 99."]
 
 
+def _noise_floor_line(study: Study, summary: dict) -> str:
+    # the error sensors' own noise is in every measured E: no controller's RMS gets below it
+    g = study.config.sensor_positions()[:2, 2]
+    floor = study.config.noise_std * math.hypot(float(g[0]), float(g[1]))
+    goal = ", ".join(f"{t} {fmt(TAIL_VS_PID * v['pid_tail_rms']['median'])}"
+                     for t, v in summary["tracks"].items())
+    return (f"Noise floor: the error sensors' noise ({study.config.noise_std:g} of each gain) gives "
+            f"the measured E a floor of {fmt(floor)} RMS that no controller removes (and feedback "
+            f"adds to it); the {TAIL_VS_PID} x best-PID target is a tail RMS of {goal}.")
+
+
 def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list[str],
            wall_time_s: float) -> str:
     """The text of ``results.md``."""
@@ -172,6 +183,7 @@ def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list
                   + ", ".join(f"eta {float(e):g}: {v['lost']}/{v['n']}" for e, v in summary["sweep"].items())
                   + ". What else was tried is in the learner-arms table below (initialisations, and "
                   "pairing E_t with an older forward pass for a plant with actuation delay)."]
+        lines += ["", _noise_floor_line(study, summary)]
     notes = [(i, c.note) for i, c in enumerate(claims, 1) if c.note]
     if notes:
         lines += ["", "Notes:", ""] + [f"{i}. {t}" for i, t in notes]
