@@ -31,6 +31,7 @@ from pathlib import Path as _Path
 
 from . import _cachestamp, layout
 from ._jit import FASTMATH, INTRINSICS, kernel
+from .activations import activate, activate_derivative
 from .filterbank import bank_output, bank_run, bank_step
 from .learner import (
     learner_check,
@@ -44,8 +45,6 @@ from .learner import (
 from .netapi import layer_views, network_forward, network_learn, network_output, network_run
 from .network import network_apply, network_propagate
 from .primitives import (
-    activate,
-    activate_derivative,
     backprop_deltas,
     backprop_update,
     bias_update,

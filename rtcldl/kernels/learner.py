@@ -32,8 +32,8 @@ Reading path of one tick (``lag=1``, scalar error): four files
                                 _forward (network.py) -> dense_forward -> activate_all
                                 A_P = c . y             (this file)
 
-``primitives.py`` holds the arithmetic (one bank sample, one dense layer, the
-activations); ``network.py`` walks the layers; this file sequences a tick and
+``primitives.py`` holds the arithmetic (one bank sample, one dense layer);
+``network.py`` walks the layers; this file sequences a tick and
 holds the error filter's biquad cascade.  ``python tests/test_reading_path.py``
 lists every function one ``step`` reaches (every branch), file by file.
 Beneath them lies the fenced layer, which a reader need not open to follow the
@@ -47,7 +47,9 @@ tick -- each name does what it says:
   borrowed views (``view1d``/``view2d``/``view1d_i64``), the eight-lane vectors
   of ``backprop_update_c``, ``pow2`` and the libm-free ``tanh_``: each with a
   scalar twin (``RTCLDL_SIMD=0``) and tested directly (``tests/test_intrinsics.py``);
-* ``_jit.py`` -- the one decorator (``kernel``) and fastmath set.
+* ``_jit.py`` -- the one decorator (``kernel``) and fastmath set;
+* ``activations.py`` -- ``f`` and ``f'`` of a value or a layer (``activate_all``,
+  ``activate_derivative``), calling nothing but ``tanh_``.
 
 Off the tick: ``filterbank.py`` (the FilterBank object's kernels),
 ``netapi.py`` (the Network object's checked entry points and the owned views it

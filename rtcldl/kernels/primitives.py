@@ -1,7 +1,8 @@
 """The arithmetic: primitives on plain arrays (arrays in, arrays out).
 
 What a tick computes -- one sample through a filter bank, one dense layer's
-forward pass, deltas and weight update, the activations -- on the arrays that
+forward pass, deltas and weight update (the activations ``f``, ``f'`` are the
+leaf ``activations.py``) -- on the arrays that
 the accessors (``layout.py``) cut out of the state; the walks over the layers
 are in ``network.py``, the sequence of a tick (and the error filter's
 ``sos_filter_step``) in ``learner.py``.  Public, so that a user's ``@njit``
@@ -10,9 +11,10 @@ code can assemble other topologies.  A bank's output is channel-major:
 """
 from __future__ import annotations
 
-from ._intrinsics import VECTOR, WIDTH, tanh_, vfma, vload, vsplat, vstore
+from ._intrinsics import VECTOR, WIDTH, vfma, vload, vsplat, vstore
 from ._jit import kernel
-from .layout import ACT_LINEAR, ACT_SIGMOID_CENTERED, ACT_TANH, KIND_IIR
+from .activations import activate_all, activate_derivative
+from .layout import KIND_IIR
 
 
 # --- filter banks -------------------------------------------------------------------------
@@ -67,78 +69,6 @@ def _bank_advance(kind, coef, zi, x, out):
         sos_bank_step(coef, zi, x, out)
     else:
         delay_bank_step(out, x, out)
-
-
-# --- activations (codes: ``layout.ACT_*``) -----------------------------------------------
-@kernel
-def activate(code: int, s: float) -> float:
-    """Return ``f(s)`` for activation ``code``.
-
-    Parameters
-    ----------
-    code : int
-        Activation code (``rtcldl.kernels.ACTIVATIONS``: tanh 0, sigmoid_centered 1, linear 2, relu 3).
-    s : float
-        Pre-activation.
-
-    Returns
-    -------
-    float
-        ``f(s)``.
-    """
-    if code == ACT_TANH:
-        return tanh_(s)
-    if code == ACT_SIGMOID_CENTERED:
-        return 0.5 * tanh_(0.5 * s)
-    if code == ACT_LINEAR:
-        return s
-    return s if s > 0.0 else 0.0
-
-
-@kernel
-def activate_all(code: int, s, y):
-    """``y[j] = f(s[j])`` for a whole layer; one branch per layer, so each loop vectorises."""
-    n = s.shape[0]
-    if code == ACT_TANH:
-        for j in range(n):
-            y[j] = tanh_(s[j])
-    elif code == ACT_SIGMOID_CENTERED:
-        for j in range(n):
-            y[j] = 0.5 * tanh_(0.5 * s[j])
-    elif code == ACT_LINEAR:
-        for j in range(n):
-            y[j] = s[j]
-    else:
-        for j in range(n):
-            v = s[j]
-            y[j] = v if v > 0.0 else 0.0
-
-
-@kernel
-def activate_derivative(code: int, s: float, y: float) -> float:
-    """Return ``f'(s)`` given ``s`` and ``y = f(s)`` (the cheaper of the two is used).
-
-    Parameters
-    ----------
-    code : int
-        Activation code.
-    s : float
-        Pre-activation.
-    y : float
-        ``f(s)``.
-
-    Returns
-    -------
-    float
-        ``f'(s)``.
-    """
-    if code == ACT_TANH:
-        return 1.0 - y * y
-    if code == ACT_SIGMOID_CENTERED:
-        return (0.5 + y) * (0.5 - y)
-    if code == ACT_LINEAR:
-        return 1.0
-    return 1.0 if s > 0.0 else 0.0
 
 
 # --- one dense layer ---------------------------------------------------------------------
