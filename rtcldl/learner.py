@@ -154,14 +154,8 @@ class ClosedLoopLearner:
                 "bank_layout": L.LRN_HDR, "bank_layout_len": bank_layout.size,
                 "net_layout": L.LRN_HDR + bank_layout.size, "net_layout_len": net_layout.size}
         header, size = L.LEARNER.build(ints, 0)
-        n = L.LRN_HDR + bank_layout.size + net_layout.size
-        # One buffer [n | layout | state] (the layout's int64 entries stored bit for bit), so
-        # that a step from Python unboxes one array fewer (kernels.learner_step).
-        packed = np.zeros(1 + n + size)
-        packed[0] = n
-        layout = packed[1:1 + n].view(np.int64)
-        layout[:] = np.concatenate([header, bank_layout, net_layout])
-        state = packed[1 + n:]
+        # one buffer [n | layout | state]: a step from Python unboxes one array fewer
+        packed, layout, state = L.pack_learner(np.concatenate([header, bank_layout, net_layout]), size)
         views = L.LEARNER.views(header, state)
         views["bank"][:] = bank_state
         views["net"][:] = net_state

@@ -38,7 +38,7 @@ import math
 
 import numpy as np
 
-from ._intrinsics import all_finite, view1d, view2d
+from ._intrinsics import all_finite, view1d, view1d_i64, view2d
 from ._jit import kernel
 
 
@@ -266,6 +266,25 @@ def _network_output(state, layout):
     """Borrowed view of ``y`` of the last layer."""
     rec = _layer_record(layout, layout[NET_NLAYERS] - 1)
     return view1d(state, rec[LAY_OFF_Y], rec[LAY_N])
+
+
+def pack_learner(layout: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One zeroed buffer ``[n | layout (n int64 entries, bit for bit) | state (size)]`` for a
+    learner, and its ``(layout, state)`` views: a step from Python then unboxes one array
+    (``kernels.learner_step``, which reads it back with :func:`_packed_learner`)."""
+    n = layout.shape[0]
+    packed = np.zeros(1 + n + size)
+    packed[0] = n
+    lay = packed[1:1 + n].view(np.int64)
+    lay[:] = layout
+    return packed, lay, packed[1 + n:]
+
+
+@kernel
+def _packed_learner(packed):
+    """Borrowed ``(state, layout)`` of a learner's packed buffer (:func:`pack_learner`)."""
+    n = int(packed[0])
+    return view1d(packed, 1 + n, packed.shape[0] - 1 - n), view1d_i64(packed, 1, n)
 
 
 @kernel

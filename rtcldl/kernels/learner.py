@@ -64,7 +64,7 @@ from __future__ import annotations
 
 import math
 
-from ._intrinsics import all_finite, isfinite, view1d, view1d_i64, view2d
+from ._intrinsics import all_finite, isfinite, view1d, view2d
 from ._jit import kernel
 from .layout import (
     BANK_KIND,
@@ -95,6 +95,7 @@ from .layout import (
     _learner_parts,
     _net_arrays,
     _network_output,
+    _packed_learner,
 )
 from .network import _forward, network_learn_stored
 from .primitives import _bank_advance
@@ -322,17 +323,15 @@ def learner_step(packed, x, error: float) -> float:
     Python (an array argument costs numba a MemInfo allocation on every call).
     ``ClosedLoopLearner.kernel_args`` are the two views into that buffer.
     """
-    n = int(packed[0])
-    return learner_tick(view1d(packed, 1 + n, packed.shape[0] - 1 - n), view1d_i64(packed, 1, n),
-                        x, error)
+    state, layout = _packed_learner(packed)
+    return learner_tick(state, layout, x, error)
 
 
 @kernel
 def learner_step_vec(packed, x, e) -> float:
     """``learner_tick_vec`` on a learner's packed buffer (see ``learner_step``)."""
-    n = int(packed[0])
-    return _checked_tick(view1d(packed, 1 + n, packed.shape[0] - 1 - n), view1d_i64(packed, 1, n),
-                         x, e)
+    state, layout = _packed_learner(packed)
+    return _checked_tick(state, layout, x, e)
 
 
 @kernel
