@@ -74,7 +74,8 @@ def test_claims_have_the_check_result_shape(study):
         assert isinstance(c, ClaimResult)
         d = c.as_dict()
         assert {"name", "equation", "measured", "tolerance", "passed", "note"} <= set(d)
-        assert c.verdict in ("reproduced", "not reproduced", "reported", "partly: in the network's gain")
+        assert c.verdict in ("reproduced", "not reproduced", "reported", "not run",
+                             "partly: in the network's gain")
     text = render(study, claims, summarise(study), [], 1.0)
     assert "Learning beats the best non-predictive controller" in text
     assert "| wavy |" in text and "PID grid search" in text
@@ -179,3 +180,57 @@ def test_results_state_the_noise_floor_of_E(study):
     line = next(x for x in text.splitlines() if x.startswith("Noise floor"))
     assert "a floor of 0.00283 RMS" in line
     assert all(f"{t} " in line for t in TINY.tracks)
+
+
+def test_frozen_transfer_runs_every_arm_beside_the_pid_alone(study):
+    # the paper's rule and each gradient arm, frozen, on every test world
+    fr = select(study.records, exp="transfer", mode="frozen")
+    worlds = {r.world_key for r in fr}
+    assert {r.loop_response for r in fr} == {None, "measured", "measured-pid"}
+    for arm in (None, "measured", "measured-pid"):
+        assert {r.world_key for r in fr if r.loop_response == arm} == worlds
+    main_pid = study.pid_gains[TINY.track]
+    # the PID arm trains and runs on the main track's best PID: the one the job runs alone
+    assert all(r.pid == main_pid for r in fr if r.loop_response == "measured-pid")
+    assert all(r.pid is None for r in fr if r.loop_response != "measured-pid")
+    assert all(r.pid == main_pid for r in select(study.records, exp="transfer", mode="pid"))
+    # one verdict row per arm, each naming its arm; the headline row judges the paper's rule
+    claims = evaluate(study)
+    assert "the paper's rule" in _claim(claims, "frozen-random").name
+    pid_row = _claim(claims, "frozen-random-measured-pid")
+    assert "best PID" in pid_row.name and "the PID alone on the same worlds" in pid_row.detail
+    # a lost trial of one arm fails that arm's row only
+    bad = _lose(study, exp="transfer", mode="frozen", loop_response="measured", track="random~1")
+    bc = evaluate(bad)
+    assert _claim(bc, "frozen-random-measured").passed is False
+    assert "1 lost" in _claim(bc, "frozen-random-measured").detail
+    assert _claim(bc, "frozen-random").detail == _claim(claims, "frozen-random").detail
+    assert _claim(bc, "no-lost").detail == _claim(claims, "no-lost").detail
+    s = summarise(bad)["transfer"]["random~1"]
+    assert set(s["arms"]) == {"paper", "measured", "measured-pid"}
+    assert s["arms"]["measured"]["lost"] == 1 and math.isinf(s["arms"]["measured"]["ratio_pid"][0])
+    assert s["worlds"] == TINY.transfer_repeats and len(s["pid_ratio"]) == TINY.transfer_repeats
+    text = render(bad, bc, summarise(bad), [], 1.0)
+    assert "`measured-pid`: / PID" in text and "| random~1 |" in text
+
+
+def test_frozen_arm_is_the_trained_learner_rerun_frozen(study):
+    # the frozen PID-arm record equals: train on the main track on that PID, freeze, run
+    from rtcldl.sim.controllers import PID
+    from rtcldl.sim.learner_config import LearnerConfig
+    from rtcldl.sim.loopresponse import measured_loop_response
+    from rtcldl.sim.reproduce import PID_ARM_RESPONSE_LEN, make_track
+    from rtcldl.sim.trial import make_learner, run_trial
+    from rtcldl.sim.world import World
+
+    r0 = next(r for r in select(study.records, exp="transfer", mode="frozen", loop_response="measured-pid"))
+    cfg = study.config
+    pid = PID(*r0.pid, dt=cfg.dt)
+    h = measured_loop_response(cfg, PID_ARM_RESPONSE_LEN, normalise="l1", controller=pid)
+    learner = make_learner(cfg.n_predictors, r0.eta, r0.net_seed, LearnerConfig(), loop_response=h)
+    run_trial(World(cfg, track=r0.train_track, seed=r0.world_seed), learner, r0.train_steps, controller=pid)
+    learner.learning = False
+    learner.reset()
+    direct = run_trial(World(cfg, track=make_track(r0.spec), seed=r0.world_seed), learner, r0.steps,
+                       controller=pid)
+    assert direct.tail_rms_error == r0.tail_rms

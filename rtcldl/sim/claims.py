@@ -13,41 +13,21 @@ from typing import Callable
 
 import numpy as np
 
+from rtcldl.sim.anticipation import anticipation, curvature_at_axle, leads_bend
+from rtcldl.sim.claim_common import (
+    FROZEN_VS_REFLEX,
+    SUCCESS_FLOOR,
+    TAIL_VS_PID,
+    TAIL_VS_REFLEX,
+    fmt,
+    main_trials,
+    pid_vs_learn,
+)
+from rtcldl.sim.claims_transfer import frozen_builtin, frozen_random, frozen_random_measured, frozen_random_measured_pid
 from rtcldl.sim.records import MAIN_ETA, REFERENCE_INIT, ClaimResult, Study, TrialRecord, quantiles, select
 
-__all__ = ["CLAIMS", "evaluate", "fmt", "main_trials", "pid_vs_learn", "anticipation"]
-
-TAIL_VS_REFLEX = 0.25  # the issue's targets
-TAIL_VS_PID = 0.6
-FROZEN_VS_REFLEX = 0.5
-SUCCESS_FLOOR = 99  # window - 1: the earliest step a success can be reported at
-
-
-def fmt(x: float | None, digits: int = 3) -> str:
-    """A number for a table (``n/a`` for None/NaN, ``lost`` for inf)."""
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "n/a"
-    if isinstance(x, float) and math.isinf(x):
-        return "lost"
-    return f"{x:.{digits}g}"
-
-
-def main_trials(study: Study, shape: str, mode: str, **kw) -> list[TrialRecord]:
-    """The ``tracks`` experiment's trials of one mode on one built-in shape."""
-    return select(study.records, exp="tracks", shape=shape, mode=mode, **kw)
-
-
-def pid_vs_learn(study: Study, shape: str) -> list[float]:
-    """Per world of ``shape``: learning's tail RMS over the best PID's (inf if learning
-    failed; 0 if only the PID failed)."""
-    pid = {r.world_key: r for r in main_trials(study, shape, "pid")}
-    out = []
-    for r in main_trials(study, shape, "learn"):
-        p = pid.get(r.world_key)
-        if p is None:
-            continue
-        out.append(math.inf if r.failed else 0.0 if p.failed else r.tail_rms / p.tail_rms)
-    return out
+__all__ = ["CLAIMS", "evaluate", "fmt", "main_trials", "pid_vs_learn", "anticipation", "curvature_at_axle",
+           "TAIL_VS_REFLEX", "TAIL_VS_PID", "FROZEN_VS_REFLEX", "SUCCESS_FLOOR"]
 
 
 # ------------------------------------------------------------------------ claims
@@ -255,7 +235,9 @@ def weights_reference(study: Study) -> ClaimResult:
 
 
 def no_lost(study: Study) -> ClaimResult:
-    base = [r for r in study.records if r.exp not in ("inits", "grid", "lag", "gradient")]
+    # the learner arms (and their frozen transfer runs) are reported in their own rows
+    base = [r for r in study.records if r.exp not in ("inits", "grid", "lag", "gradient")
+            and not (r.exp == "transfer" and r.loop_response is not None)]
     lost = [r for r in base if r.failed]
     by = {}
     for r in lost:
@@ -263,100 +245,9 @@ def no_lost(study: Study) -> ClaimResult:
     return ClaimResult(
         name="No trial loses the line or diverges", measured=float(len(lost)), tolerance=0.0,
         passed=not lost, equation="no lost or diverged trial among all trials but the learner "
-                                  "arms (inits, lag, gradient) and the PID grid", key="no-lost",
+                                  "arms (inits, lag, gradient, their frozen transfer) and the PID grid", key="no-lost",
         paper="(issue requirement)",
         detail=f"{len(lost)} of {len(base)} trials lost the line or diverged" + (f" ({by})" if by else ""))
-
-
-def frozen_random(study: Study) -> ClaimResult:
-    fr = [r for r in select(study.records, exp="transfer", mode="frozen", shape="random")]
-    q = quantiles(r.tail_ratio for r in fr)
-    n_lost = sum(r.failed for r in fr)
-    n_tracks = len({r.track for r in fr})
-    ok = bool(q["median"] <= FROZEN_VS_REFLEX and n_lost == 0 and n_tracks >= 10)
-    return ClaimResult(
-        name=f"Trained on the main track and frozen, learning's tail RMS on >= 10 unseen random "
-             f"tracks is <= {FROZEN_VS_REFLEX} x the reflex's, with no lost line",
-        equation=f"median per-trial tail-RMS ratio <= {FROZEN_VS_REFLEX}, no frozen trial lost, "
-                 ">= 10 random tracks", measured=q["median"], tolerance=FROZEN_VS_REFLEX,
-        passed=ok, key="frozen-random", paper="(issue target)",
-        detail=f"{n_tracks} tracks, {len(fr)} trials: median {fmt(q['median'])}, worst "
-               f"{fmt(q['max'])}, {n_lost} lost")
-
-
-def frozen_builtin(study: Study) -> ClaimResult:
-    fr = [r for r in select(study.records, exp="transfer", mode="frozen") if r.shape != "random"]
-    worst = max((r.tail_ratio for r in fr), default=math.nan)
-    return ClaimResult(
-        name="A network trained on the main track, frozen, improves on the reflex on the other "
-             "built-in tracks", equation="every frozen trial's tail-RMS ratio < 1 (lost = inf)",
-        measured=worst, tolerance=1.0, passed=bool(worst < 1.0), key="frozen-builtin",
-        paper="(issue requirement)",
-        detail="; ".join(f"{r.track}: {fmt(r.tail_ratio)}" for r in fr))
-
-
-def _lead(x: np.ndarray, k: np.ndarray, max_lag: int = 60) -> tuple[int, float]:
-    """The lag ``tau`` (ticks) in ``[-max_lag, max_lag]`` that maximises
-    ``corr(x(t), k(t + tau))``, and that correlation; ``tau > 0``: x comes first."""
-    x, k = x - x.mean(), k - k.mean()
-    best = (0, -math.inf)
-    for tau in range(-max_lag, max_lag + 1):
-        a, b = (x[:len(x) - tau], k[tau:]) if tau >= 0 else (x[-tau:], k[:len(k) + tau])
-        c = float(np.corrcoef(a, b)[0, 1])
-        if c > best[1]:
-            best = (tau, c)
-    return best
-
-
-def curvature_at_axle(study: Study, record: TrialRecord) -> np.ndarray:
-    """The track's curvature under the robot's axle at each step of a kept trial."""
-    from rtcldl.sim.reproduce import make_track
-
-    tr = make_track(record.spec)
-    return tr.curvature()[tr.locate(record.arrays["pose"][:, :2].astype(float))[1]]
-
-
-def anticipation(study: Study) -> dict | None:
-    """Lead (ticks) over the curvature under the axle, over the last half of the kept
-    main-track trials, of the learnt action ``beta*A_P`` and of the reflex-only robot's
-    action ``alpha*E``.  Following a bend of curvature kappa needs a steering difference
-    ``kappa*V0*b`` at the axle now: a reaction comes after it, an anticipation before."""
-    lrn = next((r for r in main_trials(study, study.plan.track, "learn") if "action" in r.arrays), None)
-    ref = next((r for r in main_trials(study, study.plan.track, "reflex") if "pose" in r.arrays), None)
-    if lrn is None or ref is None:
-        return None
-    cfg = study.config
-    out = {"track": lrn.track, "dt": cfg.dt}
-    for name, rec, x in (("action", lrn, cfg.beta * lrn.arrays["action"].astype(float)),
-                         ("reflex", ref, cfg.alpha * ref.arrays["error"].astype(float))):
-        k = curvature_at_axle(study, rec)
-        h = slice(len(k) // 2, len(k))
-        out[f"lead_{name}_ticks"], out[f"corr_{name}"] = _lead(x[h], k[h])
-    n = len(lrn.arrays["action"])
-    h = slice(n // 2, n)
-    ap = np.abs(cfg.beta * lrn.arrays["action"][h].astype(float))
-    ar = np.abs(cfg.alpha * lrn.arrays["error"][h].astype(float))
-    out["share_action"] = float(ap.mean() / max((ap + ar).mean(), 1e-300))
-    return out
-
-
-def leads_bend(study: Study) -> ClaimResult:
-    a = anticipation(study)
-    if a is None:
-        return ClaimResult(name="The learnt action leads the bend", equation="(no kept trial)",
-                           measured=None, tolerance=None, passed=None, key="leads")
-    ok = bool(a["lead_action_ticks"] > 0 and a["lead_action_ticks"] > a["lead_reflex_ticks"])
-    return ClaimResult(
-        name="The learnt action leads the bend (anticipation)",
-        equation="lag maximising corr(beta*A_P(t), kappa_axle(t + lag)) > 0 and > that of the "
-                 "reflex-only robot's alpha*E (last half of the kept main-track trials)",
-        measured=float(a["lead_action_ticks"]), tolerance=float(a["lead_reflex_ticks"]), passed=ok,
-        key="leads", paper="the network learns to anticipate (a forward model)",
-        detail=(f"beta*A_P leads the curvature under the axle by {a['lead_action_ticks']} ticks "
-                f"({a['lead_action_ticks'] * a['dt']:.2f} s, r = {a['corr_action']:.2f}); the "
-                f"reflex-only robot's alpha*E by {a['lead_reflex_ticks']} ticks "
-                f"({a['lead_reflex_ticks'] * a['dt']:.2f} s, r = {a['corr_reflex']:.2f}); "
-                f"A_P's share of the steering {100 * a['share_action']:.0f} %"))
 
 
 def outer_predictors(study: Study) -> ClaimResult:
@@ -389,7 +280,8 @@ def outer_predictors(study: Study) -> ClaimResult:
 CLAIMS: tuple[Callable[[Study], ClaimResult], ...] = (
     reflex_band, whole_ratio, tail_vs_reflex, beats_pid, tail_vs_pid, rms_falls, below_reflex,
     success_falls, success_all, seeds, outer_predictors, weights_default, weights_reference,
-    no_lost, leads_bend, frozen_random, frozen_builtin)
+    no_lost, leads_bend, frozen_random, frozen_builtin, frozen_random_measured,
+    frozen_random_measured_pid)
 
 
 def evaluate(study: Study) -> list[ClaimResult]:

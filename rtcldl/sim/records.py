@@ -14,7 +14,7 @@ from typing import Any, Iterable, Optional
 
 import numpy as np
 
-__all__ = ["MAIN_ETA", "SWEEP_ETAS", "REFERENCE_INIT", "TrialSpec", "TrialRecord", "Study",
+__all__ = ["MAIN_ETA", "SWEEP_ETAS", "REFERENCE_INIT", "PID_ARM", "TrialSpec", "TrialRecord", "Study",
            "ClaimResult", "select", "quantiles", "REPRODUCED", "NOT_REPRODUCED", "DIFFERS"]
 
 #: The study's main learning rate (the paper's headline results, the issue's targets).
@@ -23,6 +23,8 @@ MAIN_ETA = 1e-2
 SWEEP_ETAS = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
 #: The reference library's initialisation: every layer U[0, 1] scaled down (all positive).
 REFERENCE_INIT = ("reference library: all-positive U[0, 0.1]", "uniform", (0.1, 0.1, 0.1))
+#: The gradient arm that learns on top of a track's best PID reflex (``TrialSpec.loop_response``).
+PID_ARM = "measured-pid"
 
 REPRODUCED = "reproduced"
 NOT_REPRODUCED = "not reproduced"

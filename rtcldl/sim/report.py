@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from rtcldl.sim.claims import TAIL_VS_PID, fmt, main_trials, pid_vs_learn
+from rtcldl.sim.claim_common import TAIL_VS_PID, fmt, main_trials, pid_vs_learn
+from rtcldl.sim.claims_transfer import arm_label, frozen_trials, pid_ratio, transfer_arms, transfer_pid
 from rtcldl.sim.records import MAIN_ETA, ClaimResult, Study, quantiles, select
 
 __all__ = ["summarise", "write_results", "to_jsonable"]
@@ -82,18 +83,7 @@ def summarise(study: Study) -> dict[str, Any]:
             "tail_rms": quantiles(math.inf if r.failed else r.tail_rms for r in ts),
             "success": quantiles(s for s in succ if s is not None),
             "n_success": sum(s is not None for s in succ), "n": len(ts), "lost": _lost(ts)}
-    for r in select(study.records, exp="transfer", mode="frozen"):
-        ref = next((x for x in select(study.records, exp="transfer", mode="reflex")
-                    if x.world_key == r.world_key), None)
-        pid = next((x for x in select(study.records, exp="transfer", mode="pid") if x.world_key == r.world_key), None)
-        row = out["transfer"].setdefault(r.track, {"reflex_tail": [], "pid_tail": [], "frozen_tail": [],
-                                                   "ratio": [], "lost": 0, "pid_lost": 0})
-        row["reflex_tail"].append(ref.tail_rms if ref else math.nan)
-        row["pid_tail"].append(math.inf if pid is None or pid.failed else pid.tail_rms)
-        row["frozen_tail"].append(math.inf if r.failed else r.tail_rms)
-        row["ratio"].append(r.tail_ratio)
-        row["lost"] += int(r.failed)
-        row["pid_lost"] += int(pid is not None and pid.failed)
+    out["transfer"] = _transfer(study)
     lc = study.learner_config
     arms = [(f"default: {lc.init} scales {lc.init_scale}", main_trials(study, main, "learn"))]
     arms += [(v[0], select(study.records, exp="inits", init=v)) for v in study.plan.init_variants]
@@ -122,6 +112,33 @@ def summarise(study: Study) -> dict[str, Any]:
                 "tail_ratio": quantiles(r.tail_ratio for r in ts),
                 "tail_ratio_pid": quantiles(math.inf if r.failed else r.tail_rms / pid[r.world_key].tail_rms
                                             for r in ts if r.world_key in pid)}
+    return out
+
+
+def _transfer(study: Study) -> dict[str, Any]:
+    """Per test track: the reflex and the main track's best PID alone, and per arm
+    (``"paper"`` for the paper's rule) the frozen learner's tail RMS and its ratios."""
+    out: dict[str, Any] = {}
+    for arm in transfer_arms(study):
+        for r in frozen_trials(study, arm):
+            ref = next((x for x in select(study.records, exp="transfer", mode="reflex")
+                        if x.world_key == r.world_key), None)
+            pid = transfer_pid(study, r)
+            row = out.setdefault(r.track, {"worlds": [], "reflex_tail": [], "pid_tail": [], "pid_ratio": [],
+                                           "pid_lost": 0, "arms": {}})
+            if r.world_key not in row["worlds"]:  # the world's reflex and PID, once
+                row["worlds"].append(r.world_key)
+                row["reflex_tail"].append(ref.tail_rms if ref else math.nan)
+                row["pid_tail"].append(math.inf if pid is None or pid.failed else pid.tail_rms)
+                row["pid_ratio"].append(pid.tail_ratio if pid is not None else math.nan)
+                row["pid_lost"] += int(pid is not None and pid.failed)
+            a = row["arms"].setdefault(arm or "paper", {"frozen_tail": [], "ratio": [], "ratio_pid": [], "lost": 0})
+            a["frozen_tail"].append(math.inf if r.failed else r.tail_rms)
+            a["ratio"].append(r.tail_ratio)
+            a["ratio_pid"].append(pid_ratio(study, r))
+            a["lost"] += int(r.failed)
+    for row in out.values():
+        row["worlds"] = len(row["worlds"])
     return out
 
 
@@ -174,7 +191,9 @@ def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list
     for i, c in enumerate(claims, 1):
         lines.append(f"| {i} | {_cell(c.name)} | {_cell(c.equation)} | {_cell(c.paper)} | "
                      f"{_cell(c.detail)} | **{_cell(c.verdict)}** |")
-    targets = [c for c in claims if c.key in ("tail-reflex", "tail-pid", "frozen-random", "success-all")]
+    targets = [c for c in claims if c.key in ("tail-reflex", "tail-pid", "frozen-random", "success-all",
+                                              "frozen-random-measured", "frozen-random-measured-pid")
+               and c.passed is not None]
     if targets:
         lines += ["", f"## The targets (preset `{study.preset}`)", ""]
         for c in targets:
@@ -221,14 +240,26 @@ def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list
         lines.append(f"| {float(e):g} | {_q(v['rms'])} | {_q(v['tail_rms'])} | "
                      f"{fmt(v['success']['median'], 4)} | {v['n_success']}/{v['n']} | {v['lost']} |")
     if summary["transfer"]:
+        arms = list(dict.fromkeys(a for v in summary["transfer"].values() for a in v["arms"]))
         lines += ["", f"## Trained on `{p.track}`, frozen, on tracks never trained on", "",
-                  "| test track | reflex tail | best PID of the training track, tail | frozen tail | "
-                  "frozen / reflex | frozen lost | PID lost |", "|---|---|---|---|---|---|---|"]
+                  "Each arm is trained on the built-in `" + p.track + "` (its own copy per test world: same "
+                  "seed, same network), frozen, then run on the test track; medians over the "
+                  f"{p.transfer_repeats} noise seeds. *PID* is the best PID of `{p.track}` alone on the "
+                  "same worlds (the arm `measured-pid` trains and runs on top of it). Arms: "
+                  + "; ".join(f"`{a}` = {arm_label(None if a == 'paper' else a)}" for a in arms) + ".", "",
+                  "| test track | reflex tail | PID tail | PID / reflex | "
+                  + " | ".join(f"`{a}`: / reflex | `{a}`: / PID | `{a}`: lost" for a in arms) + " |",
+                  "|" + "---|" * (4 + 3 * len(arms))]
         for t, v in summary["transfer"].items():
-            lines.append(f"| {t} | {fmt(float(np.median(v['reflex_tail'])))} | "
-                         f"{fmt(quantiles(v['pid_tail'])['median'])} | {fmt(quantiles(v['frozen_tail'])['median'])} | "
-                         f"{fmt(quantiles(v['ratio'])['median'])} | {v['lost']}/{len(v['ratio'])} | "
-                         f"{v['pid_lost']}/{len(v['ratio'])} |")
+            cells = [t, fmt(float(np.median(v["reflex_tail"]))), fmt(quantiles(v["pid_tail"])["median"]),
+                     fmt(quantiles(v["pid_ratio"])["median"])]
+            for a in arms:
+                x = v["arms"].get(a)
+                cells += ([fmt(quantiles(x["ratio"])["median"]), fmt(quantiles(x["ratio_pid"])["median"]),
+                           f"{x['lost']}/{len(x['ratio'])}"] if x else ["-", "-", "-"])
+            lines.append("| " + " | ".join(cells) + " |")
+        lines += ["", "PID lost: " + ", ".join(f"{t} {v['pid_lost']}/{v['worlds']}"
+                                               for t, v in summary["transfer"].items()) + "."]
     lines += ["", f"## Learner arms: initialisation and error pairing (eta = {MAIN_ETA:g}, track `{p.track}`)", "",
               "| learner | tail ratio to the reflex [q25, q75] | to the best PID [q25, q75] | succeeded | "
               "lost | final weight distance per layer (median) |", "|---|---|---|---|---|---|"]

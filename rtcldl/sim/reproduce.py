@@ -42,7 +42,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from rtcldl.sim.config import LearnerConfig, SimConfig
-from rtcldl.sim.records import MAIN_ETA, REFERENCE_INIT, SWEEP_ETAS, Study, TrialRecord, TrialSpec
+from rtcldl.sim.records import MAIN_ETA, PID_ARM, REFERENCE_INIT, SWEEP_ETAS, Study, TrialRecord, TrialSpec
 from rtcldl.sim.track import BUILTIN_TRACKS, DEFAULT_TRACK
 
 __all__ = ["Plan", "full_plan", "quick_plan", "run_study", "plan_jobs", "grid_jobs", "best_pid",
@@ -168,11 +168,15 @@ def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]]) -> l
     for r in range(plan.transfer_repeats):
         for shape, k in tests:  # one job per test world (each trains its own copy: same seed, same net)
             w = {"shape": shape, "variant": k, "start": 0.0, "world_seed": r}
+            # the paper's rule, then each gradient arm (the PID arm trains and runs on the
+            # main track's best PID, the same PID the job runs alone)
             jobs.append([TrialSpec(exp="transfer", mode="reflex", steps=plan.transfer_steps, **w),
                          TrialSpec(exp="transfer", mode="pid", pid=pid_gains[plan.track],
-                                   steps=plan.transfer_steps, **w),
-                         TrialSpec(exp="transfer", mode="frozen", eta=MAIN_ETA, net_seed=r,
-                                   train_track=plan.track, train_steps=s, steps=plan.transfer_steps, **w)])
+                                   steps=plan.transfer_steps, **w)]
+                        + [TrialSpec(exp="transfer", mode="frozen", eta=MAIN_ETA, net_seed=r, loop_response=g,
+                                     pid=pid_gains[plan.track] if g == PID_ARM else None,
+                                     train_track=plan.track, train_steps=s, steps=plan.transfer_steps, **w)
+                           for g in (None,) + tuple(plan.gradient_arms)])
     return [[dataclasses.replace(t, engine=_engine(plan, t)) for t in job] for job in jobs]
 
 
@@ -181,10 +185,9 @@ def _engine(plan: Plan, spec: TrialSpec) -> str:
     return "kinematic" if spec.lag is not None or spec.loop_response is not None else plan.engine
 
 
-#: The gradient arm that learns on top of the best PID reflex, and the length of that loop's
-#: measured response (the paper preset's best PIDs ring for 80-400 ticks; beyond 150 samples
-#: a longer ``h`` cost 3x the time and changed wavy's tail RMS by < 1 %).
-PID_ARM = "measured-pid"
+#: The length of the measured response of the best PID's loop for the arm ``PID_ARM`` (the
+#: paper preset's best PIDs ring for 80-400 ticks; beyond 150 samples a longer ``h`` cost 3x
+#: the time and changed wavy's tail RMS by < 1 %).
 PID_ARM_RESPONSE_LEN = 150
 
 _CACHE: dict = {}
@@ -248,7 +251,7 @@ def _run_job(job: tuple[list[TrialSpec], SimConfig, LearnerConfig]) -> list[Tria
 
     specs, config, lconfig = job
     out: list[TrialRecord] = []
-    trained = None  # (train spec key, learner, train result) for frozen trials
+    trained: dict = {}  # per learner (arm, PID, seed, ...): (learner, train result) for frozen trials
     reflex: dict = {}
     for spec in specs:
         t0 = time.perf_counter()
@@ -262,14 +265,17 @@ def _run_job(job: tuple[list[TrialSpec], SimConfig, LearnerConfig]) -> list[Tria
         elif spec.mode == "pid":
             pid = PID(*spec.pid, dt=config.dt)
         elif spec.mode == "frozen":
-            if trained is None:
+            pid = PID(*spec.pid, dt=config.dt) if spec.pid is not None else None
+            key = (spec.loop_response, spec.pid, spec.net_seed, spec.eta, spec.init, spec.lag,
+                   spec.train_track, spec.train_steps)
+            if key not in trained:  # trained on the main track (on the PID, if any), then frozen
                 learner = _learner(spec, config, lconfig)
                 home = dataclasses.replace(spec, shape=spec.train_track, variant=None, start=0.0)
                 res = run(_world(home, config), learner, spec.train_steps,
-                          record_every=spec.train_steps)
+                          record_every=spec.train_steps, controller=pid)
                 learner.learning = False
-                trained = (learner, res)
-            learner, res = trained
+                trained[key] = (learner, res)
+            learner, res = trained[key]
             learner.reset()
             train_tail, train_lost = res.tail_rms_error, bool(res.lost_line or res.diverged)
         res = run(_world(spec, config), learner, spec.steps, controller=pid,

@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from rtcldl.sim.claims import anticipation, curvature_at_axle, main_trials
+from rtcldl.sim.anticipation import anticipation, curvature_at_axle
+from rtcldl.sim.claim_common import main_trials
 from rtcldl.sim.figures import _plt, overview_figure, trajectory_figure
 from rtcldl.sim.records import MAIN_ETA, Study, select
 
@@ -142,11 +143,24 @@ def _fig_tracks(study: Study, summary: dict, path: str) -> str:
     tr = summary["transfer"]
     if tr:
         ks = list(tr)
-        med = [float(np.median(tr[k]["ratio"])) for k in ks]
-        ax[1].bar(ks, [m if math.isfinite(m) else 0 for m in med], color="tab:blue")
+        arms = list(dict.fromkeys(a for v in tr.values() for a in v["arms"]))
+        series = [("PID alone", [v["pid_ratio"] for v in tr.values()], "tab:green")]
+        series += [(a, [v["arms"][a]["ratio"] if a in v["arms"] else [math.nan] for v in tr.values()], c)
+                   for a, c in zip(arms, ("tab:blue", "tab:purple", "tab:orange", "tab:brown"))]
+        xs, w = np.arange(len(ks)), 0.8 / len(series)
+        for j, (label, vals, colour) in enumerate(series):
+            med = [float(np.median(v)) for v in vals]  # inf (lost) stays inf: drawn as "lost"
+            bars = ax[1].bar(xs + (j - (len(series) - 1) / 2) * w, [m if math.isfinite(m) else 0 for m in med],
+                             w, color=colour, label=label)
+            for b, m in zip(bars, med):
+                if math.isinf(m):
+                    ax[1].text(b.get_x() + b.get_width() / 2, 0, "x", ha="center", va="bottom", fontsize=6)
         ax[1].axhline(0.5, color="k", ls="--", lw=0.8)
-        ax[1].set_ylabel("frozen tail RMS / reflex tail RMS")
+        ax[1].set_xticks(xs)
+        ax[1].set_xticklabels(ks)
+        ax[1].set_ylabel("frozen tail RMS / reflex tail RMS (x: lost)")
         ax[1].tick_params(axis="x", labelrotation=45, labelsize=7)
+        ax[1].legend(fontsize=7)
     ax[1].set_title(f"trained on '{study.plan.track}', frozen, on unseen tracks (dashed: target 0.5)", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

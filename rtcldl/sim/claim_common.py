@@ -1,0 +1,44 @@
+"""What every study claim shares: the issue's targets, number formatting and the
+selections of the ``tracks`` experiment (:mod:`rtcldl.sim.claims` and its siblings
+:mod:`rtcldl.sim.claims_transfer` and :mod:`rtcldl.sim.anticipation` use them)."""
+from __future__ import annotations
+
+import math
+
+from rtcldl.sim.records import Study, TrialRecord, select
+
+__all__ = ["TAIL_VS_REFLEX", "TAIL_VS_PID", "FROZEN_VS_REFLEX", "SUCCESS_FLOOR", "fmt",
+           "main_trials", "pid_vs_learn"]
+
+TAIL_VS_REFLEX = 0.25  # the issue's targets
+TAIL_VS_PID = 0.6
+FROZEN_VS_REFLEX = 0.5
+SUCCESS_FLOOR = 99  # window - 1: the earliest step a success can be reported at
+
+
+def fmt(x: float | None, digits: int = 3) -> str:
+    """A number for a table (``n/a`` for None/NaN, ``lost`` for inf)."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "n/a"
+    if isinstance(x, float) and math.isinf(x):
+        return "lost"
+    return f"{x:.{digits}g}"
+
+
+def main_trials(study: Study, shape: str, mode: str, **kw) -> list[TrialRecord]:
+    """The ``tracks`` experiment's trials of one mode on one built-in shape."""
+    return select(study.records, exp="tracks", shape=shape, mode=mode, **kw)
+
+
+def pid_vs_learn(study: Study, shape: str) -> list[float]:
+    """Per world of ``shape``: learning's tail RMS over the best PID's (inf if learning
+    failed; 0 if only the PID failed)."""
+    pid = {r.world_key: r for r in main_trials(study, shape, "pid")}
+    out = []
+    for r in main_trials(study, shape, "learn"):
+        p = pid.get(r.world_key)
+        if p is None:
+            continue
+        out.append(math.inf if r.failed else 0.0 if p.failed else r.tail_rms / p.tail_rms)
+    return out
+
