@@ -91,7 +91,7 @@ def test_pid_controller_1_0_0_is_the_reflex_bit_for_bit():
     np.testing.assert_array_equal(a, b)
 
 
-def test_integral_action_rejects_a_constant_action_and_l1_normalises():
+def test_integral_action_rejects_a_constant_action_and_l1_l2_normalise():
     # with ki > 0 a step of A_P is integrated away: the DC gain is ~0 (the "dc"
     # normalisation is meaningless there), so "l1" scales by sum |h|
     from rtcldl.sim.controllers import PID
@@ -102,6 +102,12 @@ def test_integral_action_rejects_a_constant_action_and_l1_normalises():
     hl = measured_loop_response(PAPER, 150, normalise="l1", controller=pid)
     assert np.sum(np.abs(hl)) == pytest.approx(1.0, rel=1e-12)
     np.testing.assert_allclose(hl, h / np.sum(np.abs(h)), rtol=1e-12)
+    # unit energy (the PID arm's choice): sum h^2 = 1, the same direction
+    h2 = measured_loop_response(PAPER, 150, normalise="l2", controller=pid)
+    assert np.sum(h2 * h2) == pytest.approx(1.0, rel=1e-12)
+    np.testing.assert_allclose(h2, h / np.sqrt(np.sum(h * h)), rtol=1e-12)
+    # the PID's ringing spreads h: l1 shrinks it several times more than unit energy does
+    assert np.sum(np.abs(h)) / np.sqrt(np.sum(h * h)) > 4
     assert pid.integral == 0.0  # left reset
     with pytest.raises(TypeError, match="controller"):
         measured_loop_response(PAPER, 20, controller=(1.0, 0.0, 0.0))

@@ -13,7 +13,7 @@ from rtcldl.sim.reproduce import Plan, best_pid, grid_jobs, plan_jobs, run_study
 TINY = Plan(steps=600, repeats=2, seed_repeats=2, n_seeds=2, etas=(1e-4, 1e-2, 1e-1),
             pid_grid=((1.0, 1.5), (0.0, 5.0), (0.0, 0.04)), grid_steps=400, transfer_repeats=1,
             n_random=2, transfer_steps=300, init_variants=(("positive", "uniform", (0.1, 0.1, 0.1)),),
-            tracks=("wavy", "oval"), name="tiny")
+            tracks=("wavy", "oval"), floor_steps=400, name="tiny")
 
 
 @pytest.fixture(scope="module")
@@ -154,14 +154,14 @@ def test_gradient_arm_on_every_track(study):
     from rtcldl.sim.controllers import PID
     from rtcldl.sim.learner_config import LearnerConfig
     from rtcldl.sim.loopresponse import measured_loop_response
-    from rtcldl.sim.reproduce import PID_ARM_RESPONSE_LEN
+    from rtcldl.sim.reproduce import PID_ARM_NORMALISE, PID_ARM_RESPONSE_LEN
     from rtcldl.sim.trial import make_learner, run_trial
     from rtcldl.sim.world import World
 
     r0 = next(r for r in on_pid if r.shape == "oval" and r.variant is None)
     cfg = study.config
     pid = PID(*r0.pid, dt=cfg.dt)
-    h = measured_loop_response(cfg, PID_ARM_RESPONSE_LEN, normalise="l1", controller=pid)
+    h = measured_loop_response(cfg, PID_ARM_RESPONSE_LEN, normalise=PID_ARM_NORMALISE, controller=pid)
     learner = make_learner(cfg.n_predictors, r0.eta, r0.net_seed, LearnerConfig(), loop_response=h)
     direct = run_trial(World(cfg, track="oval", seed=r0.world_seed), learner, r0.steps, controller=pid)
     assert direct.tail_rms_error == r0.tail_rms
@@ -219,14 +219,14 @@ def test_frozen_arm_is_the_trained_learner_rerun_frozen(study):
     from rtcldl.sim.controllers import PID
     from rtcldl.sim.learner_config import LearnerConfig
     from rtcldl.sim.loopresponse import measured_loop_response
-    from rtcldl.sim.reproduce import PID_ARM_RESPONSE_LEN, make_track
+    from rtcldl.sim.reproduce import PID_ARM_NORMALISE, PID_ARM_RESPONSE_LEN, make_track
     from rtcldl.sim.trial import make_learner, run_trial
     from rtcldl.sim.world import World
 
     r0 = next(r for r in select(study.records, exp="transfer", mode="frozen", loop_response="measured-pid"))
     cfg = study.config
     pid = PID(*r0.pid, dt=cfg.dt)
-    h = measured_loop_response(cfg, PID_ARM_RESPONSE_LEN, normalise="l1", controller=pid)
+    h = measured_loop_response(cfg, PID_ARM_RESPONSE_LEN, normalise=PID_ARM_NORMALISE, controller=pid)
     learner = make_learner(cfg.n_predictors, r0.eta, r0.net_seed, LearnerConfig(), loop_response=h)
     run_trial(World(cfg, track=r0.train_track, seed=r0.world_seed), learner, r0.train_steps, controller=pid)
     learner.learning = False
@@ -234,3 +234,40 @@ def test_frozen_arm_is_the_trained_learner_rerun_frozen(study):
     direct = run_trial(World(cfg, track=make_track(r0.spec), seed=r0.world_seed), learner, r0.steps,
                        controller=pid)
     assert direct.tail_rms_error == r0.tail_rms
+
+
+def test_floor_runs_each_loop_on_a_straight_line(study):
+    from rtcldl.sim.controllers import PID
+    from rtcldl.sim.reproduce import make_track, straight_length
+    from rtcldl.sim.trial import run_trial
+    from rtcldl.sim.world import World
+
+    fl = select(study.records, exp="floor")
+    # per noise seed: the P reflex and each track's best PID, on one straight of floor_steps
+    assert len(fl) == TINY.repeats * (1 + len(TINY.tracks))
+    assert {r.track for r in fl} == {f"straight~{straight_length(TINY.floor_steps, study.config)}"}
+    assert all(r.pid == study.pid_gains[r.pid_of] for r in fl if r.mode == "pid")
+    assert not any(r.failed for r in fl)  # the straight is long enough for every trial
+    # a record is that loop on that straight, recomputed through the public API
+    r0 = next(r for r in fl if r.pid_of == "oval" and r.world_seed == 1)
+    cfg = study.config
+    direct = run_trial(World(cfg, track=make_track(r0.spec), seed=1), None, r0.steps,
+                       controller=PID(*r0.pid, dt=cfg.dt))
+    assert direct.tail_rms_error == r0.tail_rms
+    s = summarise(study)["floor"]
+    assert set(s) == set(TINY.tracks)
+    tracks = summarise(study)["tracks"]
+    for t, v in s.items():
+        assert v["target"] == pytest.approx(0.6 * tracks[t]["pid_tail_rms"]["median"])
+        assert v["pid_floor"]["n"] == TINY.repeats and v["reflex_floor"]["n"] == TINY.repeats
+        assert v["pid_floor_vs_pid"] == pytest.approx(v["pid_floor"]["median"] / v["pid_tail"])
+    text = render(study, evaluate(study), summarise(study), [], 1.0)
+    assert "## The floor: each loop on a straight line" in text
+    assert "The loops themselves on a straight line" in text
+    # the reachability column follows the numbers: a floor above the target says "no"
+    high = copy.deepcopy(study)
+    for r in select(high.records, exp="floor"):
+        r.tail_rms = 1.0
+    text = render(high, evaluate(high), summarise(high), [], 1.0)
+    assert "below the floor of a learner on the best PID on wavy, oval" in text
+    assert any(line.startswith("| wavy | ") and "| no, no |" in line for line in text.splitlines())

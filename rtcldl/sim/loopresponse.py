@@ -45,12 +45,16 @@ def measured_loop_response(config: SimConfig | None = None, n: int = 90, *, puls
         Size of the ``A_P`` pulse (small: the response must stay linear).
     warmup : int
         Reflex-only ticks before the pulse.
-    normalise : {"dc", "l1", "none"}
+    normalise : {"dc", "l1", "l2", "none"}
         ``"dc"``: ``h / |sum h|`` (unit DC gain, as
         :func:`rtcldl.zspace.loop_response` does, so that a learning rate means
-        what it means with ``T_R = 1``); ``"l1"``: ``h / sum |h|`` (for a loop
-        with integral action, whose DC gain is 0: the integral rejects a
-        constant ``A_P``); ``"none"``: ``dE/dA_P`` as measured.
+        what it means with ``T_R = 1``); ``"l1"``: ``h / sum |h|`` and ``"l2"``:
+        ``h / sqrt(sum h^2)`` (unit energy) for a loop with integral action,
+        whose DC gain is 0 (the integral rejects a constant ``A_P``); the paper's
+        ``h = [1]`` has all three norms 1.  Unit energy keeps the power of a white
+        regressor filtered through ``h`` (the gradient learner's step size, as
+        with ``T_R = 1``); ``l1`` shrinks a long, ringing ``h`` much more.
+        ``"none"``: ``dE/dA_P`` as measured.
     controller : PID, optional
         The reflex term is ``controller.step(E)`` instead of ``E`` (it is reset
         before each of the two runs; the object is left reset).
@@ -72,8 +76,8 @@ def measured_loop_response(config: SimConfig | None = None, n: int = 90, *, puls
     if isinstance(pulse, bool) or not isinstance(pulse, (int, float)) or not math.isfinite(pulse) \
             or not 0 < pulse <= 0.1:
         raise ValueError(f"pulse must be a number in (0, 0.1], got {pulse!r}")
-    if normalise not in ("dc", "l1", "none"):
-        raise ValueError(f"normalise must be 'dc', 'l1' or 'none', got {normalise!r}")
+    if normalise not in ("dc", "l1", "l2", "none"):
+        raise ValueError(f"normalise must be 'dc', 'l1', 'l2' or 'none', got {normalise!r}")
     if controller is not None and not isinstance(controller, PID):
         raise TypeError(f"controller must be a PID or None, got {type(controller).__name__}")
     cfg = cfg.replace(noise_std=0.0)
@@ -98,6 +102,8 @@ def measured_loop_response(config: SimConfig | None = None, n: int = 90, *, puls
     h = (runs[0] - runs[1]) / (2.0 * pulse)
     if normalise == "l1":
         h = h / float(np.sum(np.abs(h)))
+    elif normalise == "l2":
+        h = h / math.sqrt(float(np.sum(h * h)))
     elif normalise == "dc":
         dc = float(np.sum(h))
         if dc == 0.0:

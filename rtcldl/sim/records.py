@@ -36,13 +36,15 @@ class TrialSpec:
     """One trial of the study.
 
     ``exp`` names the experiment (``"tracks"``, ``"sweep"``, ``"seeds"``, ``"inits"``,
-    ``"grid"``, ``"transfer"``, ``"lag"``, ``"gradient"``); ``mode`` is ``"reflex"``, ``"pid"``, ``"learn"`` or
-    ``"frozen"`` (trained on ``train_track``, then run with learning off).  ``shape`` is
-    the track family (a built-in name, or ``"random"``); ``variant`` is None for the
-    built-in track itself, else the seed of :meth:`Track.variant` / :meth:`Track.random`;
+    ``"grid"``, ``"transfer"``, ``"lag"``, ``"gradient"``, ``"floor"``); ``mode`` is
+    ``"reflex"``, ``"pid"``, ``"learn"`` or ``"frozen"`` (trained on ``train_track``, then run
+    with learning off).  ``shape`` is the track family (a built-in name, ``"random"`` or
+    ``"straight"``); ``variant`` is None for the built-in track itself, else the seed of
+    :meth:`Track.variant` / :meth:`Track.random` (for ``"straight"``: its length in cm);
     ``start`` is the start position as a fraction of the track's length.  ``engine`` is
     ``"kinematic"`` (the pymunk world stepped from Python) or ``"njit"`` (the same trial in
-    one compiled kernel, :mod:`rtcldl.sim.episode`).
+    one compiled kernel, :mod:`rtcldl.sim.episode`).  ``pid_of`` names the built-in track
+    whose best PID a ``"floor"`` trial runs (that loop's noise-only floor).
     """
 
     exp: str
@@ -62,6 +64,7 @@ class TrialSpec:
     loop_response: Optional[str] = None
     keep: tuple[str, ...] = ()
     engine: str = "kinematic"
+    pid_of: Optional[str] = None
 
     @property
     def track(self) -> str:

@@ -84,6 +84,7 @@ def summarise(study: Study) -> dict[str, Any]:
             "success": quantiles(s for s in succ if s is not None),
             "n_success": sum(s is not None for s in succ), "n": len(ts), "lost": _lost(ts)}
     out["transfer"] = _transfer(study)
+    out["floor"] = _floor(study, out["tracks"])
     lc = study.learner_config
     arms = [(f"default: {lc.init} scales {lc.init_scale}", main_trials(study, main, "learn"))]
     arms += [(v[0], select(study.records, exp="inits", init=v)) for v in study.plan.init_variants]
@@ -142,6 +143,25 @@ def _transfer(study: Study) -> dict[str, Any]:
     return out
 
 
+def _floor(study: Study, tracks: dict[str, Any]) -> dict[str, Any]:
+    """Per built-in track: the noise-only tail RMS (a straight line) of the two loops a
+    learner sits in, the P reflex and that track's best PID, beside the 0.6 x PID target:
+    what a perfect anticipatory controller on top of each loop could reach."""
+    fl = select(study.records, exp="floor")
+    if not fl:
+        return {}
+    reflex = quantiles(math.inf if r.failed else r.tail_rms for r in fl if r.mode == "reflex")
+    out = {}
+    for t, v in tracks.items():
+        pid = quantiles(math.inf if r.failed else r.tail_rms for r in fl if r.mode == "pid" and r.pid_of == t)
+        ref_tail = v["pid_tail_rms"]["median"]
+        out[t] = {"target": TAIL_VS_PID * ref_tail, "pid_tail": ref_tail, "reflex_floor": reflex,
+                  "pid_floor": pid, "reflex_floor_vs_pid": reflex["median"] / ref_tail,
+                  "pid_floor_vs_pid": pid["median"] / ref_tail,
+                  "n_lost": sum(r.failed for r in fl if r.mode == "reflex" or r.pid_of == t)}
+    return out
+
+
 def _cell(text: Any) -> str:
     return str(text).replace("|", "\\|")  # a literal "|" (as in ||W||) would split a cell
 
@@ -171,9 +191,22 @@ def _noise_floor_line(study: Study, summary: dict) -> str:
     floor = study.config.noise_std * math.hypot(float(g[0]), float(g[1]))
     goal = ", ".join(f"{t} {fmt(TAIL_VS_PID * v['pid_tail_rms']['median'])}"
                      for t, v in summary["tracks"].items())
-    return (f"Noise floor: the error sensors' noise ({study.config.noise_std:g} of each gain) gives "
+    line = (f"Noise floor: the error sensors' noise ({study.config.noise_std:g} of each gain) gives "
             f"the measured E a floor of {fmt(floor)} RMS that no controller removes (and feedback "
             f"adds to it); the {TAIL_VS_PID} x best-PID target is a tail RMS of {goal}.")
+    fl = summary.get("floor")
+    if fl:
+        # what a perfect anticipation could reach on top of each loop: that loop on a straight
+        below = [t for t, v in fl.items() if v["target"] < v["pid_floor"]["median"]]
+        below_r = [t for t, v in fl.items() if v["target"] < v["reflex_floor"]["median"]]
+        line += (f" The loops themselves on a straight line (noise only; table below): the P reflex "
+                 f"{fmt(next(iter(fl.values()))['reflex_floor']['median'])}, the best PIDs "
+                 + ", ".join(f"{t} {fmt(v['pid_floor']['median'])}" for t, v in fl.items())
+                 + f". The target lies below the floor of a learner on the best PID on "
+                 f"{', '.join(below) or 'no track'}, and below that of a learner on the P reflex on "
+                 f"{', '.join(below_r) or 'no track'}: there, no anticipation on top of that loop "
+                 "can meet it.")
+    return line
 
 
 def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list[str],
@@ -267,13 +300,28 @@ def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list
         lines.append(f"| {_cell(k)} | {_q(v['tail_ratio'])} | {_q(v['tail_ratio_pid'])} | "
                      f"{v['n_success']}/{v['n']} | {v['lost']} | "
                      + ", ".join(fmt(x) for x in v["wd_final"]) + " |")
+    if summary.get("floor"):
+        lines += ["", "## The floor: each loop on a straight line (noise only)", "",
+                  f"The P reflex and each track's best PID on a straight line of {p.floor_steps} steps, "
+                  f"{p.repeats} noise seeds: with no bend to anticipate, their tail RMS is what a perfect "
+                  "anticipatory controller on top of that loop could reach on the track (it can cancel "
+                  "the bends, not the loop's response to sensor noise). Ratios are to the best PID's "
+                  f"median tail on the track; the target is {TAIL_VS_PID} x that.", "",
+                  "| track | best PID tail | target | P reflex floor [q25, q75] | / PID | best PID floor "
+                  "[q25, q75] | / PID | target reachable on: P reflex, PID | lost |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for t, v in summary["floor"].items():
+            ok = ["yes" if v["target"] >= v[k]["median"] else "no" for k in ("reflex_floor", "pid_floor")]
+            lines.append(f"| {t} | {fmt(v['pid_tail'])} | {fmt(v['target'])} | {_q(v['reflex_floor'])} | "
+                         f"{fmt(v['reflex_floor_vs_pid'])} | {_q(v['pid_floor'])} | {fmt(v['pid_floor_vs_pid'])} | "
+                         f"{ok[0]}, {ok[1]} | {v['n_lost']} |")
     if summary.get("gradient"):
         lines += ["", f"## The gradient-following learner on every built-in track (eta = {MAIN_ETA:g})", "",
                   "`ClosedLoopLearner(loop_response=h, adjoint=\"incremental\")`: the gradient of "
                   "1/2 sum E^2 through the reflex loop, `h` its impulse response (`measured`: of E to an "
                   "A_P pulse in this world, `rtcldl.sim.loopresponse`), on the same worlds as the "
                   "main table. `measured-pid`: the same learner on top of the track's best PID "
-                  "reflex instead of the P reflex, `h` measured in that loop (l1-normalised); its "
+                  "reflex instead of the P reflex, `h` measured in that loop (unit energy, `sum h^2 = 1`); its "
                   "ratio to the best PID is that PID with learning over the PID alone.", "",
                   "| track (h) | tail RMS | tail ratio to the reflex [q25, q75], worst | to the best PID "
                   "[q25, q75], worst | lost |", "|---|---|---|---|---|"]

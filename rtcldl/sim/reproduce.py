@@ -18,11 +18,16 @@ Experiments (every trial a fresh robot, filter bank and network):
               impulse response measured in the world) on every built-in track's worlds; the
               arm ``"measured-pid"`` learns on top of the track's best PID reflex, through
               that loop's measured response (``controller=`` of
-              :func:`~rtcldl.sim.loopresponse.measured_loop_response`, l1-normalised: integral
+              :func:`~rtcldl.sim.loopresponse.measured_loop_response`, unit energy: integral
               action makes its DC gain 0),
 ``transfer``  learn on the main track (the built-in one), freeze, then run on the other
               built-in tracks and on ``n_random`` seeded random tracks never trained on,
-              beside the reflex and the main track's best PID there.
+              beside the reflex and the main track's best PID there; the paper's rule and
+              each gradient arm (the PID arm trained and run on the main track's best PID),
+``floor``     the loops a learner sits in (the P reflex, each track's best PID) on a
+              straight line, ``floor_steps`` steps, ``repeats`` noise seeds: with no
+              curvature to anticipate their tail RMS is noise only, the floor a perfect
+              anticipatory controller on top of that loop could reach.
 
 Every trial that is compared with the reflex runs on the same world (track, start, noise
 seed) as its reflex reference.  :func:`run_study` runs the jobs on local processes or a
@@ -35,6 +40,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import itertools
+import math
 import time
 from dataclasses import dataclass
 from typing import Callable, Optional
@@ -43,10 +49,11 @@ import numpy as np
 
 from rtcldl.sim.config import LearnerConfig, SimConfig
 from rtcldl.sim.records import MAIN_ETA, PID_ARM, REFERENCE_INIT, SWEEP_ETAS, Study, TrialRecord, TrialSpec
+from rtcldl.sim.study_jobs import PID_ARM_NORMALISE, PID_ARM_RESPONSE_LEN, make_track, run_job as _run_job
 from rtcldl.sim.track import BUILTIN_TRACKS, DEFAULT_TRACK
 
 __all__ = ["Plan", "full_plan", "quick_plan", "run_study", "plan_jobs", "grid_jobs", "best_pid",
-           "follow_distance", "make_track"]
+           "follow_distance", "make_track", "straight_length", "PID_ARM_RESPONSE_LEN", "PID_ARM_NORMALISE"]
 
 #: (label, init, per-layer scales; 0 = a zero layer) compared with the default in ``inits``
 INIT_VARIANTS: tuple[tuple[str, str, tuple[float, ...]], ...] = (
@@ -80,6 +87,10 @@ class Plan:
     transfer_steps: int = 4000
     lag_arms: tuple[int, ...] = (3,)
     gradient_arms: tuple[str, ...] = ("measured", "measured-pid")
+    #: Steps of the ``floor`` trials (0: none).  Shorter than ``steps``: the noise-only loop is
+    #: stationary after a few hundred ticks, and a straight for 10000 steps (13 m) rasterises to
+    #: 1.2 GB per process; 4000 steps gave the same tail RMS within 3 % (3 seeds, both loops).
+    floor_steps: int = 4000
     record_every: int = 25
     name: str = "full"
     #: ``"kinematic"`` or ``"njit"`` (see :data:`ENGINES`); the ``lag`` and ``gradient``
@@ -101,7 +112,7 @@ def quick_plan() -> Plan:
     return Plan(steps=3000, repeats=3, seed_repeats=2, init_variants=INIT_VARIANTS[:1],
                 pid_grid=((0.75, 1.0, 1.5), (0.0, 10.0, 20.0), (0.0, 0.04, 0.07)),
                 grid_steps=2000, transfer_repeats=1, n_random=10, transfer_steps=1500,
-                lag_arms=(), gradient_arms=(), name="quick")
+                lag_arms=(), gradient_arms=(), floor_steps=1500, name="quick")
 
 
 def follow_distance(config: SimConfig) -> float:
@@ -134,9 +145,11 @@ def grid_jobs(plan: Plan) -> list[list[TrialSpec]]:
     return jobs
 
 
-def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]]) -> list[list[TrialSpec]]:
+def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]],
+              config: SimConfig | None = None) -> list[list[TrialSpec]]:
     """Every trial after the grid, grouped into jobs; each job's first trial is the reflex
-    reference of the world the job's other trials share (a transfer job: of each test world)."""
+    reference of the world the job's other trials share (a transfer job: of each test world).
+    ``config`` (default ``SimConfig()``) sizes the ``floor`` experiment's straight."""
     jobs: list[list[TrialSpec]] = []
     s = plan.steps
     for shape in plan.tracks:
@@ -177,144 +190,26 @@ def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]]) -> l
                                      pid=pid_gains[plan.track] if g == PID_ARM else None,
                                      train_track=plan.track, train_steps=s, steps=plan.transfer_steps, **w)
                            for g in (None,) + tuple(plan.gradient_arms)])
+    if plan.floor_steps:  # per noise seed: the P reflex and each track's best PID on one straight
+        w = {"shape": "straight", "variant": straight_length(plan.floor_steps, config or SimConfig()),
+             "start": 0.0}
+        for r in range(plan.repeats):
+            jobs.append([TrialSpec(exp="floor", mode="reflex", steps=plan.floor_steps, world_seed=r, **w)]
+                        + [TrialSpec(exp="floor", mode="pid", pid=pid_gains[t], pid_of=t, steps=plan.floor_steps,
+                                     world_seed=r, **w) for t in plan.tracks])
     return [[dataclasses.replace(t, engine=_engine(plan, t)) for t in job] for job in jobs]
+
+
+def straight_length(steps: int, config: SimConfig) -> int:
+    """Length (cm, whole) of the ``floor`` experiment's straight: ``steps`` ticks at ``V0``
+    (the robot's forward speed: the steering is symmetric) plus 2 % and 1 m for the
+    look-ahead sensors and the start."""
+    return int(math.ceil(1.02 * config.v0 * config.dt * steps + 100.0))
 
 
 def _engine(plan: Plan, spec: TrialSpec) -> str:
     # the delayed pairing and the loop response have no njit learner (rtcldl.sim.episode)
     return "kinematic" if spec.lag is not None or spec.loop_response is not None else plan.engine
-
-
-#: The length of the measured response of the best PID's loop for the arm ``PID_ARM`` (the
-#: paper preset's best PIDs ring for 80-400 ticks; beyond 150 samples a longer ``h`` cost 3x
-#: the time and changed wavy's tail RMS by < 1 %).
-PID_ARM_RESPONSE_LEN = 150
-
-_CACHE: dict = {}
-
-
-def make_track(spec: TrialSpec):
-    """The :class:`Track` of a spec (built-in, variant or random)."""
-    from rtcldl.sim.track import Track
-
-    if spec.variant is None:
-        return Track.builtin(spec.shape)
-    if spec.shape == "random":
-        return Track.random(spec.variant)
-    return Track.variant(spec.shape, spec.variant)
-
-
-def _world(spec: TrialSpec, config: SimConfig):
-    """A World on the spec's track at its start, re-using this process's track and raster."""
-    from rtcldl.sim.world import World
-
-    key = (spec.track, config)
-    if key not in _CACHE:
-        if len(_CACHE) > 64:
-            _CACHE.clear()
-        tr = make_track(spec)
-        _CACHE[key] = (tr, tr.rasterise(config))
-    tr, raster = _CACHE[key]
-    world = World(config, track=tr, seed=spec.world_seed, raster=raster)
-    if spec.start:
-        world.place(*tr.start_pose(spec.start))
-    return world
-
-
-def _learner(spec: TrialSpec, config: SimConfig, lconfig: LearnerConfig):
-    from rtcldl.sim.trial import make_learner
-
-    if spec.init is not None:
-        lconfig = dataclasses.replace(lconfig, init=spec.init[1], init_scale=tuple(spec.init[2]))
-    if spec.lag is not None:
-        lconfig = dataclasses.replace(lconfig, lag=spec.lag)
-    if spec.loop_response == PID_ARM:
-        from rtcldl.sim.controllers import PID
-        from rtcldl.sim.loopresponse import measured_loop_response
-
-        key = ("h", config, spec.pid)
-        if key not in _CACHE:
-            _CACHE[key] = measured_loop_response(config, PID_ARM_RESPONSE_LEN, normalise="l1",
-                                                 controller=PID(*spec.pid, dt=config.dt))
-        return make_learner(config.n_predictors, spec.eta, spec.net_seed, lconfig, sim_config=config,
-                            loop_response=_CACHE[key])
-    if spec.loop_response is not None:
-        lconfig = dataclasses.replace(lconfig, loop_response=spec.loop_response)
-    return make_learner(config.n_predictors, spec.eta, spec.net_seed, lconfig, sim_config=config)
-
-
-def _run_job(job: tuple[list[TrialSpec], SimConfig, LearnerConfig]) -> list[TrialRecord]:
-    """Run one job (in a worker process); returns its records, success steps attached."""
-    from rtcldl.sim.controllers import PID
-    from rtcldl.sim.episode import run_episode
-    from rtcldl.sim.trial import run_trial
-
-    specs, config, lconfig = job
-    out: list[TrialRecord] = []
-    trained: dict = {}  # per learner (arm, PID, seed, ...): (learner, train result) for frozen trials
-    reflex: dict = {}
-    for spec in specs:
-        t0 = time.perf_counter()
-        learner = pid = None
-        train_tail, train_lost = None, False
-        run = run_episode if spec.engine == "njit" else run_trial
-        if spec.mode == "learn":
-            learner = _learner(spec, config, lconfig)
-            if spec.pid is not None:  # learning on top of a PID reflex
-                pid = PID(*spec.pid, dt=config.dt)
-        elif spec.mode == "pid":
-            pid = PID(*spec.pid, dt=config.dt)
-        elif spec.mode == "frozen":
-            pid = PID(*spec.pid, dt=config.dt) if spec.pid is not None else None
-            key = (spec.loop_response, spec.pid, spec.net_seed, spec.eta, spec.init, spec.lag,
-                   spec.train_track, spec.train_steps)
-            if key not in trained:  # trained on the main track (on the PID, if any), then frozen
-                learner = _learner(spec, config, lconfig)
-                home = dataclasses.replace(spec, shape=spec.train_track, variant=None, start=0.0)
-                res = run(_world(home, config), learner, spec.train_steps,
-                          record_every=spec.train_steps, controller=pid)
-                learner.learning = False
-                trained[key] = (learner, res)
-            learner, res = trained[key]
-            learner.reset()
-            train_tail, train_lost = res.tail_rms_error, bool(res.lost_line or res.diverged)
-        res = run(_world(spec, config), learner, spec.steps, controller=pid,
-                  record_every=spec.steps if spec.mode == "frozen" else 25)
-        rec = TrialRecord(
-            spec=spec, steps_run=res.steps_run, rms=res.rms_error, tail_rms=res.tail_rms_error,
-            mean_abs=res.mean_abs_error, line_distance_rms_cm=res.line_distance_rms_cm,
-            line_distance_max_cm=res.line_distance_max_cm, lost_line=bool(res.lost_line),
-            diverged=bool(res.diverged), train_tail_rms=train_tail, train_lost=train_lost,
-            mean_abs_action=float(np.mean(np.abs(res.action))) if res.steps_run else 0.0,
-            wd_final=res.weight_distance[-1].copy() if len(res.wd_steps) else None)
-        if spec.mode == "reflex":
-            reflex[spec.world_key] = rec
-        ref = reflex.get(spec.world_key)
-        if ref is not None:
-            rec.reflex_mean_abs, rec.reflex_rms, rec.reflex_tail_rms = ref.mean_abs, ref.rms, ref.tail_rms
-            if ref.mean_abs > 0 and not ref.failed:
-                rec.success_step = res.success_step(ref.mean_abs)
-                if rec.train_lost:
-                    rec.success_step = None
-        keep = spec.keep
-        if "error" in keep:
-            rec.arrays["error"] = res.error.astype(np.float32)
-        if "pose" in keep:
-            rec.arrays["pose"] = res.pose.astype(np.float32)
-        if "action" in keep:
-            rec.arrays["action"] = res.action.astype(np.float32)
-        if "wd" in keep and len(res.wd_steps):
-            rec.arrays["wd_steps"], rec.arrays["wd"] = res.wd_steps, res.weight_distance
-        if "w0" in keep and learner is not None:
-            rec.arrays["w0"] = res.first_layer
-            rec.arrays["w0_init"] = learner.network.initial_weights[0]
-            gain = np.eye(1)  # the linearised network's gain from each input to A_P
-            for w in reversed(learner.network.weights):
-                gain = gain @ w
-            rec.arrays["input_gain"] = gain[0]
-        rec.wall_s = time.perf_counter() - t0
-        out.append(rec)
-    return out
 
 
 def best_pid(records: list[TrialRecord], config: SimConfig) -> dict[str, tuple[float, float, float]]:
@@ -378,7 +273,7 @@ def run_study(plan: Plan | None = None, *, jobs: int | None = 2, dask: str | Non
     lconfig = learner_config or LearnerConfig()
     t0 = time.perf_counter()
     g_jobs = grid_jobs(plan)
-    n_later = sum(map(len, plan_jobs(plan, {t: (1.0, 0.0, 0.0) for t in plan.tracks})))
+    n_later = sum(map(len, plan_jobs(plan, {t: (1.0, 0.0, 0.0) for t in plan.tracks}, config)))
     total = sum(map(len, g_jobs)) + n_later
     done = [0]
 
@@ -388,10 +283,10 @@ def run_study(plan: Plan | None = None, *, jobs: int | None = 2, dask: str | Non
             progress(done[0], total)
 
     with make_executor(jobs, dask, warm_up=functools.partial(_warm_up, config, lconfig),
-                       preload=("rtcldl.sim.reproduce", "rtcldl.sim.trial")) as ex:
+                       preload=("rtcldl.sim.reproduce", "rtcldl.sim.study_jobs", "rtcldl.sim.trial")) as ex:
         grid = _run_jobs(g_jobs, ex, config, lconfig, tick)
         gains = best_pid(grid, config)
-        records = grid + _run_jobs(plan_jobs(plan, gains), ex, config, lconfig, tick)
+        records = grid + _run_jobs(plan_jobs(plan, gains, config), ex, config, lconfig, tick)
         n_workers = ex.n_workers
     return Study(plan=plan, preset=preset if config == SimConfig.preset(preset) else "custom",
                  config=config, learner_config=lconfig, records=records, pid_gains=gains,
