@@ -126,8 +126,10 @@ def test_reproduce_quick_end_to_end(tmp_path):
         assert (out / name).stat().st_size > 0, name
     assert (tmp_path / "docs" / "fig.png").stat().st_size > 0
     res = json.load(open(out / "results.json"))
-    verdicts = {c["verdict"] for c in res["claims"]}
+    # a verdict per claim; only the rows of arms this plan does not run are "reported"
+    verdicts = {c["verdict"] for c in res["claims"] if not c["detail"].startswith("not run")}
     assert verdicts <= {"reproduced", "not reproduced", "partly: in the network's gain"}
+    assert all(c["verdict"] == "reported" for c in res["claims"] if c["detail"].startswith("not run"))
     assert len(res["claims"]) >= 15
     md = (out / "results.md").read_text()
     assert "| # | claim | rule | paper | measured | verdict |" in md

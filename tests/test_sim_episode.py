@@ -236,7 +236,10 @@ def test_reproduce_threads_the_engine_through_its_specs():
     specs = [s for j in grid_jobs(plan) + plan_jobs(plan, gains) for s in j]
     kinds = {(s.exp, s.engine) for s in specs}
     assert ("lag", "kinematic") in kinds and ("gradient", "kinematic") in kinds  # no njit learner
-    assert all(s.engine == "njit" for s in specs if s.exp not in ("lag", "gradient"))
+    assert all(s.engine == "njit" for s in specs if s.exp not in ("lag", "gradient") and s.loop_response is None)
+    # the gradient arms' frozen transfer and floor runs too
+    assert {s.engine for s in specs if s.loop_response is not None} == {"kinematic"}
+    assert {s.exp for s in specs if s.loop_response is not None} == {"gradient", "transfer", "floor"}
     assert all(s.engine == "kinematic" for j in plan_jobs(quick_plan(), gains) for s in j)
     with pytest.raises(ValueError, match="engine"):
         Plan(engine="dynamic")

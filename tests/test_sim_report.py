@@ -36,7 +36,7 @@ def test_jobs_pair_every_trial_with_its_reflex_world():
     worlds = {s.world_key for s in specs if s.exp == "tracks"}
     assert len(worlds) == 4 and {w[0] for w in worlds} == {"wavy", "wavy~1", "oval", "oval~1"}
     assert len({w[1] for w in worlds}) == 3  # repeat 0 starts at 0, the others at random
-    assert {s.track for s in specs if s.mode == "frozen"} == {"oval", "random~0", "random~1"}
+    assert {s.track for s in specs if s.mode == "frozen" and s.exp == "transfer"} == {"oval", "random~0", "random~1"}
     assert sum(map(len, grid_jobs(TINY))) == 8 * 2
 
 
@@ -74,8 +74,7 @@ def test_claims_have_the_check_result_shape(study):
         assert isinstance(c, ClaimResult)
         d = c.as_dict()
         assert {"name", "equation", "measured", "tolerance", "passed", "note"} <= set(d)
-        assert c.verdict in ("reproduced", "not reproduced", "reported", "not run",
-                             "partly: in the network's gain")
+        assert c.verdict in ("reproduced", "not reproduced", "reported", "partly: in the network's gain")
     text = render(study, claims, summarise(study), [], 1.0)
     assert "Learning beats the best non-predictive controller" in text
     assert "| wavy |" in text and "PID grid search" in text
@@ -243,11 +242,17 @@ def test_floor_runs_each_loop_on_a_straight_line(study):
     from rtcldl.sim.world import World
 
     fl = select(study.records, exp="floor")
-    # per noise seed: the P reflex and each track's best PID, on one straight of floor_steps
-    assert len(fl) == TINY.repeats * (1 + len(TINY.tracks))
+    # per noise seed: the P reflex, each track's best PID and each gradient arm trained on each
+    # track, frozen, on one straight of floor_steps
+    frozen = [r for r in fl if r.mode == "frozen"]
+    assert len(fl) == TINY.repeats * (1 + len(TINY.tracks) * (1 + len(TINY.gradient_arms)))
     assert {r.track for r in fl} == {f"straight~{straight_length(TINY.floor_steps, study.config)}"}
     assert all(r.pid == study.pid_gains[r.pid_of] for r in fl if r.mode == "pid")
-    assert not any(r.failed for r in fl)  # the straight is long enough for every trial
+    assert {(r.pid_of, r.loop_response, r.world_seed) for r in frozen} == {
+        (t, g, k) for t in TINY.tracks for g in TINY.gradient_arms for k in range(TINY.repeats)}
+    assert all(r.train_track == r.pid_of and r.net_seed == r.world_seed for r in frozen)
+    assert all((r.pid == study.pid_gains[r.pid_of]) == (r.loop_response == "measured-pid") for r in frozen)
+    assert not any(r.failed for r in fl if r.mode != "frozen")  # the straight is long enough
     # a record is that loop on that straight, recomputed through the public API
     r0 = next(r for r in fl if r.pid_of == "oval" and r.world_seed == 1)
     cfg = study.config
@@ -261,6 +266,7 @@ def test_floor_runs_each_loop_on_a_straight_line(study):
         assert v["target"] == pytest.approx(0.6 * tracks[t]["pid_tail_rms"]["median"])
         assert v["pid_floor"]["n"] == TINY.repeats and v["reflex_floor"]["n"] == TINY.repeats
         assert v["pid_floor_vs_pid"] == pytest.approx(v["pid_floor"]["median"] / v["pid_tail"])
+        assert set(v["frozen"]) == set(TINY.gradient_arms) and v["frozen"]["measured"]["n"] == TINY.repeats
     text = render(study, evaluate(study), summarise(study), [], 1.0)
     assert "## The floor: each loop on a straight line" in text
     assert "The loops themselves on a straight line" in text

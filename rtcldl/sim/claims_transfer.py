@@ -67,8 +67,8 @@ def _random_rule(study: Study, arm: Optional[str], key: str) -> ClaimResult:
             ">= 10 random tracks")
     if not fr:
         return ClaimResult(name=name, equation=rule, measured=None, tolerance=FROZEN_VS_REFLEX,
-                           passed=None, key=key, paper="(issue target)", verdict="not run",
-                           detail="this arm did not run frozen in this plan")
+                           passed=None, key=key, paper="(issue target)",
+                           detail="not run: this arm did not run frozen in this plan")
     q = quantiles(r.tail_ratio for r in fr)
     n_lost = sum(r.failed for r in fr)
     n_tracks = len({r.track for r in fr})

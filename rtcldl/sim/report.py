@@ -158,7 +158,11 @@ def _floor(study: Study, tracks: dict[str, Any]) -> dict[str, Any]:
         out[t] = {"target": TAIL_VS_PID * ref_tail, "pid_tail": ref_tail, "reflex_floor": reflex,
                   "pid_floor": pid, "reflex_floor_vs_pid": reflex["median"] / ref_tail,
                   "pid_floor_vs_pid": pid["median"] / ref_tail,
-                  "n_lost": sum(r.failed for r in fl if r.mode == "reflex" or r.pid_of == t)}
+                  "n_lost": sum(r.failed for r in fl if r.mode != "frozen" and (r.mode == "reflex" or r.pid_of == t)),
+                  # the arm trained on this track, frozen, on the straight: its loop plus its own noise
+                  "frozen": {g: quantiles(math.inf if r.failed else r.tail_rms for r in fl
+                                          if r.mode == "frozen" and r.pid_of == t and r.loop_response == g)
+                             for g in dict.fromkeys(r.loop_response for r in fl if r.mode == "frozen")}}
     return out
 
 
@@ -301,6 +305,7 @@ def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list
                      f"{v['n_success']}/{v['n']} | {v['lost']} | "
                      + ", ".join(fmt(x) for x in v["wd_final"]) + " |")
     if summary.get("floor"):
+        frozen = list(dict.fromkeys(g for v in summary["floor"].values() for g in v["frozen"]))
         lines += ["", "## The floor: each loop on a straight line (noise only)", "",
                   f"The P reflex and each track's best PID on a straight line of {p.floor_steps} steps, "
                   f"{p.repeats} noise seeds: with no bend to anticipate, their tail RMS is what a perfect "
@@ -308,13 +313,20 @@ def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list
                   "the bends, not the loop's response to sensor noise). Ratios are to the best PID's "
                   f"median tail on the track; the target is {TAIL_VS_PID} x that.", "",
                   "| track | best PID tail | target | P reflex floor [q25, q75] | / PID | best PID floor "
-                  "[q25, q75] | / PID | target reachable on: P reflex, PID | lost |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+                  "[q25, q75] | / PID | target reachable on: P reflex, PID | lost |"
+                  + "".join(f" frozen `{g}` (trained on the track) on the straight |" for g in frozen),
+                  "|---|---|---|---|---|---|---|---|---|" + "---|" * len(frozen)]
         for t, v in summary["floor"].items():
             ok = ["yes" if v["target"] >= v[k]["median"] else "no" for k in ("reflex_floor", "pid_floor")]
             lines.append(f"| {t} | {fmt(v['pid_tail'])} | {fmt(v['target'])} | {_q(v['reflex_floor'])} | "
                          f"{fmt(v['reflex_floor_vs_pid'])} | {_q(v['pid_floor'])} | {fmt(v['pid_floor_vs_pid'])} | "
-                         f"{ok[0]}, {ok[1]} | {v['n_lost']} |")
+                         f"{ok[0]}, {ok[1]} | {v['n_lost']} |"
+                         + "".join(f" {_q(v['frozen'][g])} |" if g in v["frozen"] else " - |" for g in frozen))
+        if frozen:
+            lines += ["", "The frozen arms on the straight: the loop they were trained in (`measured`: the P "
+                      "reflex; `measured-pid`: the track's best PID) plus what the learnt network adds with "
+                      "nothing to anticipate (its look-ahead sensors carry noise too); above the loop's own "
+                      "floor, that is part of the learner's cost on the track."]
     if summary.get("gradient"):
         lines += ["", f"## The gradient-following learner on every built-in track (eta = {MAIN_ETA:g})", "",
                   "`ClosedLoopLearner(loop_response=h, adjoint=\"incremental\")`: the gradient of "

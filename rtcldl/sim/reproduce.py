@@ -27,7 +27,10 @@ Experiments (every trial a fresh robot, filter bank and network):
 ``floor``     the loops a learner sits in (the P reflex, each track's best PID) on a
               straight line, ``floor_steps`` steps, ``repeats`` noise seeds: with no
               curvature to anticipate their tail RMS is noise only, the floor a perfect
-              anticipatory controller on top of that loop could reach.
+              anticipatory controller on top of that loop could reach; beside them each
+              gradient arm trained on each built-in track (network seed = noise seed),
+              frozen, on the same straight: what the learnt network itself adds there
+              (its look-ahead sensors are noisy too).
 
 Every trial that is compared with the reflex runs on the same world (track, start, noise
 seed) as its reflex reference.  :func:`run_study` runs the jobs on local processes or a
@@ -190,13 +193,17 @@ def plan_jobs(plan: Plan, pid_gains: dict[str, tuple[float, float, float]],
                                      pid=pid_gains[plan.track] if g == PID_ARM else None,
                                      train_track=plan.track, train_steps=s, steps=plan.transfer_steps, **w)
                            for g in (None,) + tuple(plan.gradient_arms)])
-    if plan.floor_steps:  # per noise seed: the P reflex and each track's best PID on one straight
+    if plan.floor_steps:  # per noise seed: the P reflex and each track's best PID on one straight,
+        # and each gradient arm trained on each built-in track (on its loop), frozen, on that straight
         w = {"shape": "straight", "variant": straight_length(plan.floor_steps, config or SimConfig()),
              "start": 0.0}
         for r in range(plan.repeats):
-            jobs.append([TrialSpec(exp="floor", mode="reflex", steps=plan.floor_steps, world_seed=r, **w)]
-                        + [TrialSpec(exp="floor", mode="pid", pid=pid_gains[t], pid_of=t, steps=plan.floor_steps,
-                                     world_seed=r, **w) for t in plan.tracks])
+            fs = dict(steps=plan.floor_steps, world_seed=r, **w)
+            jobs.append([TrialSpec(exp="floor", mode="reflex", **fs)]
+                        + [TrialSpec(exp="floor", mode="pid", pid=pid_gains[t], pid_of=t, **fs) for t in plan.tracks]
+                        + [TrialSpec(exp="floor", mode="frozen", eta=MAIN_ETA, net_seed=r, loop_response=g,
+                                     pid=pid_gains[t] if g == PID_ARM else None, pid_of=t, train_track=t,
+                                     train_steps=s, **fs) for t in plan.tracks for g in plan.gradient_arms])
     return [[dataclasses.replace(t, engine=_engine(plan, t)) for t in job] for job in jobs]
 
 
