@@ -277,3 +277,32 @@ def test_floor_runs_each_loop_on_a_straight_line(study):
     text = render(high, evaluate(high), summarise(high), [], 1.0)
     assert "below the floor of a learner on the best PID on wavy, oval" in text
     assert any(line.startswith("| wavy | ") and "| no, no |" in line for line in text.splitlines())
+
+
+def test_band_shares_of_every_track_and_controller(study):
+    from rtcldl.sim.metrics import band_shares
+
+    assert all(r.tail_bands is None for r in select(study.records, exp="grid"))
+    assert all(len(r.tail_bands) == 4 for r in study.records if r.exp != "grid")
+    b = summarise(study)["bands"]
+    assert set(b) == set(TINY.tracks)
+    assert set(b["oval"]) == {"reflex", "best PID", "paper's rule", "measured", "measured-pid"}
+    for rows in b.values():
+        for v in rows.values():
+            assert v["n"] == TINY.repeats and (not v["shares"] or sum(v["shares"]) == pytest.approx(1, abs=0.05))
+    # a lost trial is left out of the medians and counted
+    bad = _lose(study, exp="gradient", loop_response="measured", shape="oval", world_seed=1)
+    assert summarise(bad)["bands"]["oval"]["measured"]["kept"] == TINY.repeats - 1
+    # the record's shares are band_shares of that trial's E (recomputed for the reflex of oval)
+    from rtcldl.sim.trial import run_trial
+    from rtcldl.sim.world import World
+
+    r0 = next(r for r in main_trials_of(study, "oval", "reflex") if r.variant is None)
+    direct = run_trial(World(study.config, track="oval", seed=r0.world_seed), None, r0.steps)
+    assert band_shares(direct.error) == r0.tail_bands
+    text = render(study, evaluate(study), summarise(study), [], 1.0)
+    assert "## Where the tail error is: its share per frequency band" in text
+
+
+def main_trials_of(study, shape, mode):
+    return select(study.records, exp="tracks", shape=shape, mode=mode)

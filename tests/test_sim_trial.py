@@ -1,4 +1,6 @@
 """Trials, learning in the loop, and the paper's metrics (reduced versions of the claims)."""
+import math
+
 import numpy as np
 import pytest
 
@@ -141,3 +143,41 @@ def test_rms_and_mean_abs():
     assert rms([3.0, -4.0]) == pytest.approx(np.sqrt(12.5))
     assert mean_abs([3.0, -4.0]) == 3.5
     assert np.isnan(rms([]))
+
+
+def naive_band_shares(x, edges):
+    """A plain twin of band_shares: the mean square of each band's part of the tail, split
+    by an FFT mask (no Parseval weights), over the tail's mean square."""
+    x = np.asarray(x, dtype=float)
+    x = x[len(x) // 2:]
+    X = np.fft.fft(x)
+    f = np.abs(np.fft.fftfreq(len(x)))
+    out = []
+    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+        m = (f >= lo) & ((f < hi) if i < len(edges) - 2 else (f <= hi))
+        part = np.fft.ifft(np.where(m, X, 0)).real
+        out.append(np.mean(part ** 2) / np.mean(x ** 2))
+    return out
+
+
+def test_band_shares_split_the_tail_mean_square_by_frequency():
+    from rtcldl.sim.metrics import BANDS, band_shares
+
+    rng = np.random.default_rng(0)
+    t = np.arange(4000)
+    x = 0.3 + np.sin(2 * np.pi * 0.09 * t) + 0.5 * rng.normal(size=t.size)
+    s = band_shares(x)
+    assert len(s) == len(BANDS) - 1 and sum(s) == pytest.approx(1.0, rel=1e-12)
+    np.testing.assert_allclose(s, naive_band_shares(x, BANDS), rtol=1e-9, atol=1e-12)
+    assert s[2] == max(s)  # the 0.09-cycle sinusoid sits in the 0.05-0.15 band
+    # only the tail counts; odd lengths and the last band's upper edge are covered
+    y = np.concatenate([np.full(2000, 5.0), np.cos(np.pi * np.arange(2000))])  # Nyquist, even length
+    np.testing.assert_allclose(band_shares(y), [0, 0, 0, 1], atol=1e-12)
+    z = rng.normal(size=3001)  # odd length: the tail is the last 1501 samples
+    np.testing.assert_allclose(band_shares(z), naive_band_shares(z[1500:].tolist() * 2, BANDS), rtol=1e-9)
+    assert all(math.isnan(v) for v in band_shares(np.zeros(10)))
+    for bad in ((0.0,), (0.0, 0.3, 0.2), (0.0, 0.6)):
+        with pytest.raises(ValueError, match="edges"):
+            band_shares(x, bad)
+    with pytest.raises(ValueError, match="fraction"):
+        band_shares(x, fraction=0)

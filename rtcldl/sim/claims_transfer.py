@@ -75,13 +75,13 @@ def _random_rule(study: Study, arm: Optional[str], key: str) -> ClaimResult:
     ok = bool(q["median"] <= FROZEN_VS_REFLEX and n_lost == 0 and n_tracks >= 10)
     detail = (f"{n_tracks} tracks, {len(fr)} trials: median {fmt(q['median'])}, worst "
               f"{fmt(q['max'])}, {n_lost} lost")
+    # the PID alone on the same worlds: how much of the ratio a non-predictive controller gets
+    pq = quantiles(p.tail_ratio for p in filter(None, (transfer_pid(study, r) for r in fr)))
+    lq = quantiles(pid_ratio(study, r) for r in fr)
+    detail += (f"; the PID alone on the same worlds: median {fmt(pq['median'])} of the reflex; "
+               f"frozen learner over the PID alone: median {fmt(lq['median'])}, worst {fmt(lq['max'])}")
     note = ""
     if arm == PID_ARM:
-        # the PID alone on the same worlds: how much of the ratio is the PID's
-        pq = quantiles(p.tail_ratio for p in filter(None, (transfer_pid(study, r) for r in fr)))
-        lq = quantiles(pid_ratio(study, r) for r in fr)
-        detail += (f"; the PID alone on the same worlds: median {fmt(pq['median'])} of the reflex; "
-                   f"frozen learner over the PID alone: median {fmt(lq['median'])}, worst {fmt(lq['max'])}")
         note = ("This arm runs on top of the main track's best PID (no look-ahead): most of its ratio "
                 "to the reflex is the PID's; its own share is the ratio to the PID alone.")
     return ClaimResult(name=name, equation=rule, measured=q["median"], tolerance=FROZEN_VS_REFLEX,

@@ -19,6 +19,9 @@
   whole-trial RMS does).
 * **Distance from the line**: RMS and max (cm) of the distance of the error
   sensors' midpoint, ``error_ahead`` cm in front of the axle, from the centreline.
+* **Band shares** (the study's "where the error goes"): the share of the tail's mean
+  square ``E^2`` in each frequency band of :data:`BANDS` (Parseval: the shares sum to 1;
+  the lowest band holds the mean).
 * Per-layer normalised weight distance ``||W - W_0|| / ||W_0||`` (recorded by
   the trial runner from :meth:`rtcldl.Network.weight_distance`).
 """
@@ -30,7 +33,15 @@ import numpy as np
 
 from rtcldl._checks import as_float, as_int
 
-__all__ = ["rms", "tail_rms", "mean_abs", "moving_average", "success_step", "sensor_midpoints"]
+__all__ = ["rms", "tail_rms", "mean_abs", "moving_average", "success_step", "sensor_midpoints",
+           "BANDS", "band_shares"]
+
+#: Band edges (cycles per tick) of :func:`band_shares`.  In the ``paper`` preset (30 Hz):
+#: below 0.6 Hz the bends of the built-in tracks (a bend every few seconds at 40 cm/s) and the
+#: mean; 0.6-1.5 Hz; 1.5-4.5 Hz, where a learner that steers on its own look-ahead sensors
+#: rings (the loop it closes through them: 0.08-0.095 cycles/tick measured on a straight);
+#: above 4.5 Hz sensor noise (the filter bank passes 0.1-0.33).
+BANDS = (0.0, 0.02, 0.05, 0.15, 0.5)
 
 
 def _as_1d(name: str, x: "np.typing.ArrayLike") -> np.ndarray:
@@ -53,6 +64,39 @@ def tail_rms(error: "np.typing.ArrayLike", fraction: float = 0.5) -> float:
         raise ValueError(f"fraction must be a number in (0, 1], got {fraction!r}")
     n = e.size
     return rms(e[n - int(math.ceil(fraction * n)):]) if n else float("nan")
+
+
+def band_shares(error: "np.typing.ArrayLike", edges: tuple[float, ...] = BANDS,
+                fraction: float = 0.5) -> tuple[float, ...]:
+    """Share of the mean square of the last ``fraction`` of ``error`` in each band
+    ``[edges[i], edges[i+1])`` (cycles per tick; the last band includes ``edges[-1]``).
+
+    The one-sided power spectrum is weighted so that the shares of bands covering
+    ``0 .. 0.5`` sum to 1 (Parseval); a zero or empty trace gives NaNs.
+    """
+    e = _as_1d("error", error)
+    if not (isinstance(fraction, (int, float)) and 0 < fraction <= 1):
+        raise ValueError(f"fraction must be a number in (0, 1], got {fraction!r}")
+    ed = np.asarray(edges, dtype=np.float64)
+    if ed.ndim != 1 or ed.size < 2 or np.any(np.diff(ed) <= 0) or ed[0] < 0 or ed[-1] > 0.5:
+        raise ValueError(f"edges must rise strictly within [0, 0.5], got {edges!r}")
+    e = e[e.size - int(math.ceil(fraction * e.size)):]
+    n = e.size
+    power = np.abs(np.fft.rfft(e)) ** 2
+    w = np.full(power.size, 2.0)  # every bin but DC (and Nyquist, n even) stands for two
+    w[0] = 1.0
+    if n and n % 2 == 0:
+        w[-1] = 1.0
+    power *= w
+    total = float(power.sum())
+    if n == 0 or total == 0.0:
+        return tuple(math.nan for _ in range(ed.size - 1))
+    f = np.fft.rfftfreq(n)
+    out = []
+    for i, (lo, hi) in enumerate(zip(ed[:-1], ed[1:])):
+        sel = (f >= lo) & ((f < hi) if i < ed.size - 2 else (f <= hi))
+        out.append(float(power[sel].sum() / total))
+    return tuple(out)
 
 
 def sensor_midpoints(pose: "np.typing.ArrayLike", ahead: float) -> np.ndarray:

@@ -94,6 +94,8 @@ class TrialRecord:
     train_tail_rms: Optional[float] = None
     train_lost: bool = False
     wd_final: Optional[np.ndarray] = None
+    #: share of the tail's mean square E^2 per band of :data:`rtcldl.sim.metrics.BANDS`
+    tail_bands: Optional[tuple[float, ...]] = None
     success_step: Optional[int] = None
     reflex_mean_abs: Optional[float] = None
     reflex_rms: Optional[float] = None

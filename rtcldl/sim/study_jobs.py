@@ -28,7 +28,7 @@ _CACHE: dict = {}
 
 
 def make_track(spec: TrialSpec):
-    """The :class:`Track` of a spec (built-in, variant or random)."""
+    """The :class:`Track` of a spec (built-in, variant, random, or the floor's straight)."""
     from rtcldl.sim.track import Track
 
     if spec.shape == "straight":
@@ -83,6 +83,7 @@ def run_job(job: tuple[list[TrialSpec], SimConfig, LearnerConfig]) -> list[Trial
     """Run one job (in a worker process); returns its records, success steps attached."""
     from rtcldl.sim.controllers import PID
     from rtcldl.sim.episode import run_episode
+    from rtcldl.sim.metrics import band_shares
     from rtcldl.sim.trial import run_trial
 
     specs, config, lconfig = job
@@ -122,7 +123,8 @@ def run_job(job: tuple[list[TrialSpec], SimConfig, LearnerConfig]) -> list[Trial
             line_distance_max_cm=res.line_distance_max_cm, lost_line=bool(res.lost_line),
             diverged=bool(res.diverged), train_tail_rms=train_tail, train_lost=train_lost,
             mean_abs_action=float(np.mean(np.abs(res.action))) if res.steps_run else 0.0,
-            wd_final=res.weight_distance[-1].copy() if len(res.wd_steps) else None)
+            wd_final=res.weight_distance[-1].copy() if len(res.wd_steps) else None,
+            tail_bands=band_shares(res.error) if spec.exp != "grid" else None)
         if spec.mode == "reflex":
             reflex[spec.world_key] = rec
         ref = reflex.get(spec.world_key)
