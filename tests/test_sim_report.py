@@ -13,7 +13,7 @@ from rtcldl.sim.reproduce import Plan, best_pid, grid_jobs, plan_jobs, run_study
 TINY = Plan(steps=600, repeats=2, seed_repeats=2, n_seeds=2, etas=(1e-4, 1e-2, 1e-1),
             pid_grid=((1.0, 1.5), (0.0, 5.0), (0.0, 0.04)), grid_steps=400, transfer_repeats=1,
             n_random=2, transfer_steps=300, init_variants=(("positive", "uniform", (0.1, 0.1, 0.1)),),
-            tracks=("wavy", "oval"), name="tiny")
+            tracks=("wavy", "oval"), floor_steps=400, name="tiny")
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +36,7 @@ def test_jobs_pair_every_trial_with_its_reflex_world():
     worlds = {s.world_key for s in specs if s.exp == "tracks"}
     assert len(worlds) == 4 and {w[0] for w in worlds} == {"wavy", "wavy~1", "oval", "oval~1"}
     assert len({w[1] for w in worlds}) == 3  # repeat 0 starts at 0, the others at random
-    assert {s.track for s in specs if s.mode == "frozen"} == {"oval", "random~0", "random~1"}
+    assert {s.track for s in specs if s.mode == "frozen" and s.exp == "transfer"} == {"oval", "random~0", "random~1"}
     assert sum(map(len, grid_jobs(TINY))) == 8 * 2
 
 
@@ -153,14 +153,14 @@ def test_gradient_arm_on_every_track(study):
     from rtcldl.sim.controllers import PID
     from rtcldl.sim.learner_config import LearnerConfig
     from rtcldl.sim.loopresponse import measured_loop_response
-    from rtcldl.sim.reproduce import PID_ARM_RESPONSE_LEN
+    from rtcldl.sim.reproduce import PID_ARM_NORMALISE, PID_ARM_RESPONSE_LEN
     from rtcldl.sim.trial import make_learner, run_trial
     from rtcldl.sim.world import World
 
     r0 = next(r for r in on_pid if r.shape == "oval" and r.variant is None)
     cfg = study.config
     pid = PID(*r0.pid, dt=cfg.dt)
-    h = measured_loop_response(cfg, PID_ARM_RESPONSE_LEN, normalise="l1", controller=pid)
+    h = measured_loop_response(cfg, PID_ARM_RESPONSE_LEN, normalise=PID_ARM_NORMALISE, controller=pid)
     learner = make_learner(cfg.n_predictors, r0.eta, r0.net_seed, LearnerConfig(), loop_response=h)
     direct = run_trial(World(cfg, track="oval", seed=r0.world_seed), learner, r0.steps, controller=pid)
     assert direct.tail_rms_error == r0.tail_rms
@@ -179,3 +179,130 @@ def test_results_state_the_noise_floor_of_E(study):
     line = next(x for x in text.splitlines() if x.startswith("Noise floor"))
     assert "a floor of 0.00283 RMS" in line
     assert all(f"{t} " in line for t in TINY.tracks)
+
+
+def test_frozen_transfer_runs_every_arm_beside_the_pid_alone(study):
+    # the paper's rule and each gradient arm, frozen, on every test world
+    fr = select(study.records, exp="transfer", mode="frozen")
+    worlds = {r.world_key for r in fr}
+    assert {r.loop_response for r in fr} == {None, "measured", "measured-pid"}
+    for arm in (None, "measured", "measured-pid"):
+        assert {r.world_key for r in fr if r.loop_response == arm} == worlds
+    main_pid = study.pid_gains[TINY.track]
+    # the PID arm trains and runs on the main track's best PID: the one the job runs alone
+    assert all(r.pid == main_pid for r in fr if r.loop_response == "measured-pid")
+    assert all(r.pid is None for r in fr if r.loop_response != "measured-pid")
+    assert all(r.pid == main_pid for r in select(study.records, exp="transfer", mode="pid"))
+    # one verdict row per arm, each naming its arm; the headline row judges the paper's rule
+    claims = evaluate(study)
+    assert "the paper's rule" in _claim(claims, "frozen-random").name
+    pid_row = _claim(claims, "frozen-random-measured-pid")
+    assert "best PID" in pid_row.name and "the PID alone on the same worlds" in pid_row.detail
+    # a lost trial of one arm fails that arm's row only
+    bad = _lose(study, exp="transfer", mode="frozen", loop_response="measured", track="random~1")
+    bc = evaluate(bad)
+    assert _claim(bc, "frozen-random-measured").passed is False
+    assert "1 lost" in _claim(bc, "frozen-random-measured").detail
+    assert _claim(bc, "frozen-random").detail == _claim(claims, "frozen-random").detail
+    assert _claim(bc, "no-lost").detail == _claim(claims, "no-lost").detail
+    s = summarise(bad)["transfer"]["random~1"]
+    assert set(s["arms"]) == {"paper", "measured", "measured-pid"}
+    assert s["arms"]["measured"]["lost"] == 1 and math.isinf(s["arms"]["measured"]["ratio_pid"][0])
+    assert s["worlds"] == TINY.transfer_repeats and len(s["pid_ratio"]) == TINY.transfer_repeats
+    text = render(bad, bc, summarise(bad), [], 1.0)
+    assert "`measured-pid`: / PID" in text and "| random~1 |" in text
+
+
+def test_frozen_arm_is_the_trained_learner_rerun_frozen(study):
+    # the frozen PID-arm record equals: train on the main track on that PID, freeze, run
+    from rtcldl.sim.controllers import PID
+    from rtcldl.sim.learner_config import LearnerConfig
+    from rtcldl.sim.loopresponse import measured_loop_response
+    from rtcldl.sim.reproduce import PID_ARM_NORMALISE, PID_ARM_RESPONSE_LEN, make_track
+    from rtcldl.sim.trial import make_learner, run_trial
+    from rtcldl.sim.world import World
+
+    r0 = next(r for r in select(study.records, exp="transfer", mode="frozen", loop_response="measured-pid"))
+    cfg = study.config
+    pid = PID(*r0.pid, dt=cfg.dt)
+    h = measured_loop_response(cfg, PID_ARM_RESPONSE_LEN, normalise=PID_ARM_NORMALISE, controller=pid)
+    learner = make_learner(cfg.n_predictors, r0.eta, r0.net_seed, LearnerConfig(), loop_response=h)
+    run_trial(World(cfg, track=r0.train_track, seed=r0.world_seed), learner, r0.train_steps, controller=pid)
+    learner.learning = False
+    learner.reset()
+    direct = run_trial(World(cfg, track=make_track(r0.spec), seed=r0.world_seed), learner, r0.steps,
+                       controller=pid)
+    assert direct.tail_rms_error == r0.tail_rms
+
+
+def test_floor_runs_each_loop_on_a_straight_line(study):
+    from rtcldl.sim.controllers import PID
+    from rtcldl.sim.reproduce import make_track, straight_length
+    from rtcldl.sim.trial import run_trial
+    from rtcldl.sim.world import World
+
+    fl = select(study.records, exp="floor")
+    # per noise seed: the P reflex, each track's best PID and each gradient arm trained on each
+    # track, frozen, on one straight of floor_steps
+    frozen = [r for r in fl if r.mode == "frozen"]
+    assert len(fl) == TINY.repeats * (1 + len(TINY.tracks) * (1 + len(TINY.gradient_arms)))
+    assert {r.track for r in fl} == {f"straight~{straight_length(TINY.floor_steps, study.config)}"}
+    assert all(r.pid == study.pid_gains[r.pid_of] for r in fl if r.mode == "pid")
+    assert {(r.pid_of, r.loop_response, r.world_seed) for r in frozen} == {
+        (t, g, k) for t in TINY.tracks for g in TINY.gradient_arms for k in range(TINY.repeats)}
+    assert all(r.train_track == r.pid_of and r.net_seed == r.world_seed for r in frozen)
+    assert all((r.pid == study.pid_gains[r.pid_of]) == (r.loop_response == "measured-pid") for r in frozen)
+    assert not any(r.failed for r in fl if r.mode != "frozen")  # the straight is long enough
+    # a record is that loop on that straight, recomputed through the public API
+    r0 = next(r for r in fl if r.pid_of == "oval" and r.world_seed == 1)
+    cfg = study.config
+    direct = run_trial(World(cfg, track=make_track(r0.spec), seed=1), None, r0.steps,
+                       controller=PID(*r0.pid, dt=cfg.dt))
+    assert direct.tail_rms_error == r0.tail_rms
+    s = summarise(study)["floor"]
+    assert set(s) == set(TINY.tracks)
+    tracks = summarise(study)["tracks"]
+    for t, v in s.items():
+        assert v["target"] == pytest.approx(0.6 * tracks[t]["pid_tail_rms"]["median"])
+        assert v["pid_floor"]["n"] == TINY.repeats and v["reflex_floor"]["n"] == TINY.repeats
+        assert v["pid_floor_vs_pid"] == pytest.approx(v["pid_floor"]["median"] / v["pid_tail"])
+        assert set(v["frozen"]) == set(TINY.gradient_arms) and v["frozen"]["measured"]["n"] == TINY.repeats
+    text = render(study, evaluate(study), summarise(study), [], 1.0)
+    assert "## The floor: each loop on a straight line" in text
+    assert "The loops themselves on a straight line" in text
+    # the reachability column follows the numbers: a floor above the target says "no"
+    high = copy.deepcopy(study)
+    for r in select(high.records, exp="floor"):
+        r.tail_rms = 1.0
+    text = render(high, evaluate(high), summarise(high), [], 1.0)
+    assert "below the floor of a learner on the best PID on wavy, oval" in text
+    assert any(line.startswith("| wavy | ") and "| no, no |" in line for line in text.splitlines())
+
+
+def test_band_shares_of_every_track_and_controller(study):
+    from rtcldl.sim.metrics import band_shares
+
+    assert all(r.tail_bands is None for r in select(study.records, exp="grid"))
+    assert all(len(r.tail_bands) == 4 for r in study.records if r.exp != "grid")
+    b = summarise(study)["bands"]
+    assert set(b) == set(TINY.tracks)
+    assert set(b["oval"]) == {"reflex", "best PID", "paper's rule", "measured", "measured-pid"}
+    for rows in b.values():
+        for v in rows.values():
+            assert v["n"] == TINY.repeats and (not v["shares"] or sum(v["shares"]) == pytest.approx(1, abs=0.05))
+    # a lost trial is left out of the medians and counted
+    bad = _lose(study, exp="gradient", loop_response="measured", shape="oval", world_seed=1)
+    assert summarise(bad)["bands"]["oval"]["measured"]["kept"] == TINY.repeats - 1
+    # the record's shares are band_shares of that trial's E (recomputed for the reflex of oval)
+    from rtcldl.sim.trial import run_trial
+    from rtcldl.sim.world import World
+
+    r0 = next(r for r in main_trials_of(study, "oval", "reflex") if r.variant is None)
+    direct = run_trial(World(study.config, track="oval", seed=r0.world_seed), None, r0.steps)
+    assert band_shares(direct.error) == r0.tail_bands
+    text = render(study, evaluate(study), summarise(study), [], 1.0)
+    assert "## Where the tail error is: its share per frequency band" in text
+
+
+def main_trials_of(study, shape, mode):
+    return select(study.records, exp="tracks", shape=shape, mode=mode)

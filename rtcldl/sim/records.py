@@ -14,7 +14,7 @@ from typing import Any, Iterable, Optional
 
 import numpy as np
 
-__all__ = ["MAIN_ETA", "SWEEP_ETAS", "REFERENCE_INIT", "TrialSpec", "TrialRecord", "Study",
+__all__ = ["MAIN_ETA", "SWEEP_ETAS", "REFERENCE_INIT", "PID_ARM", "TrialSpec", "TrialRecord", "Study",
            "ClaimResult", "select", "quantiles", "REPRODUCED", "NOT_REPRODUCED", "DIFFERS"]
 
 #: The study's main learning rate (the paper's headline results, the issue's targets).
@@ -23,6 +23,8 @@ MAIN_ETA = 1e-2
 SWEEP_ETAS = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
 #: The reference library's initialisation: every layer U[0, 1] scaled down (all positive).
 REFERENCE_INIT = ("reference library: all-positive U[0, 0.1]", "uniform", (0.1, 0.1, 0.1))
+#: The gradient arm that learns on top of a track's best PID reflex (``TrialSpec.loop_response``).
+PID_ARM = "measured-pid"
 
 REPRODUCED = "reproduced"
 NOT_REPRODUCED = "not reproduced"
@@ -34,13 +36,15 @@ class TrialSpec:
     """One trial of the study.
 
     ``exp`` names the experiment (``"tracks"``, ``"sweep"``, ``"seeds"``, ``"inits"``,
-    ``"grid"``, ``"transfer"``, ``"lag"``, ``"gradient"``); ``mode`` is ``"reflex"``, ``"pid"``, ``"learn"`` or
-    ``"frozen"`` (trained on ``train_track``, then run with learning off).  ``shape`` is
-    the track family (a built-in name, or ``"random"``); ``variant`` is None for the
-    built-in track itself, else the seed of :meth:`Track.variant` / :meth:`Track.random`;
+    ``"grid"``, ``"transfer"``, ``"lag"``, ``"gradient"``, ``"floor"``); ``mode`` is
+    ``"reflex"``, ``"pid"``, ``"learn"`` or ``"frozen"`` (trained on ``train_track``, then run
+    with learning off).  ``shape`` is the track family (a built-in name, ``"random"`` or
+    ``"straight"``); ``variant`` is None for the built-in track itself, else the seed of
+    :meth:`Track.variant` / :meth:`Track.random` (for ``"straight"``: its length in cm);
     ``start`` is the start position as a fraction of the track's length.  ``engine`` is
     ``"kinematic"`` (the pymunk world stepped from Python) or ``"njit"`` (the same trial in
-    one compiled kernel, :mod:`rtcldl.sim.episode`).
+    one compiled kernel, :mod:`rtcldl.sim.episode`).  ``pid_of`` names the built-in track
+    whose best PID a ``"floor"`` trial runs (that loop's noise-only floor).
     """
 
     exp: str
@@ -60,6 +64,7 @@ class TrialSpec:
     loop_response: Optional[str] = None
     keep: tuple[str, ...] = ()
     engine: str = "kinematic"
+    pid_of: Optional[str] = None
 
     @property
     def track(self) -> str:
@@ -89,6 +94,8 @@ class TrialRecord:
     train_tail_rms: Optional[float] = None
     train_lost: bool = False
     wd_final: Optional[np.ndarray] = None
+    #: share of the tail's mean square E^2 per band of :data:`rtcldl.sim.metrics.BANDS`
+    tail_bands: Optional[tuple[float, ...]] = None
     success_step: Optional[int] = None
     reflex_mean_abs: Optional[float] = None
     reflex_rms: Optional[float] = None

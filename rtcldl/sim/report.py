@@ -14,8 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from rtcldl.sim.claims import TAIL_VS_PID, fmt, main_trials, pid_vs_learn
-from rtcldl.sim.records import MAIN_ETA, ClaimResult, Study, quantiles, select
+from rtcldl.sim.claim_common import TAIL_VS_PID, fmt
+from rtcldl.sim.claims_transfer import arm_label
+from rtcldl.sim.records import MAIN_ETA, ClaimResult, Study, quantiles
+from rtcldl.sim.study_summary import summarise
 
 __all__ = ["summarise", "write_results", "to_jsonable"]
 
@@ -36,93 +38,6 @@ def to_jsonable(obj: Any) -> Any:
     if isinstance(obj, np.bool_):
         return bool(obj)
     return obj
-
-
-def _lost(rs) -> int:
-    return sum(r.failed for r in rs)
-
-
-def summarise(study: Study) -> dict[str, Any]:
-    """The numbers behind the tables (JSON-friendly once through :func:`to_jsonable`)."""
-    out: dict[str, Any] = {"tracks": {}, "sweep": {}, "transfer": {}, "inits": {}, "pid_grid": {},
-                          "gradient": {}}
-    for t in study.plan.tracks:
-        rf, pd, ln = (main_trials(study, t, m) for m in ("reflex", "pid", "learn"))
-        out["tracks"][t] = {
-            "n": len(ln), "reflex_rms": quantiles(r.rms for r in rf),
-            "reflex_tail_rms": quantiles(r.tail_rms for r in rf),
-            "pid_tail_rms": quantiles(math.inf if r.failed else r.tail_rms for r in pd),
-            "learn_rms": quantiles(math.inf if r.failed else r.rms for r in ln),
-            "learn_tail_rms": quantiles(math.inf if r.failed else r.tail_rms for r in ln),
-            "tail_ratio_reflex": quantiles(r.tail_ratio for r in ln),
-            "tail_ratio_pid": quantiles(pid_vs_learn(study, t)),
-            "pid_ratio_reflex": quantiles(r.tail_ratio for r in pd),
-            "learn_line_rms_cm": quantiles(r.line_distance_rms_cm for r in ln),
-            "learn_line_max_cm": quantiles(r.line_distance_max_cm for r in ln),
-            "reflex_line_max_cm": quantiles(r.line_distance_max_cm for r in rf),
-            "lost": {"reflex": _lost(rf), "pid": _lost(pd), "learn": _lost(ln)},
-            "success": {"learn": sum(r.success_step is not None for r in ln),
-                        "reflex": sum(r.success_step is not None for r in rf),
-                        "pid": sum(r.success_step is not None for r in pd)},
-            "pid_gains": study.pid_gains.get(t)}
-        grid = select(study.records, exp="grid", shape=t)
-        g = study.pid_gains.get(t)
-        out["pid_grid"][t] = {
-            "points": len(grid), "lost": _lost(grid), "best": g,
-            "best_tail_rms": next((r.tail_rms for r in grid if r.pid == g), math.nan),
-            # an optimum on the grid's border (other than a zero gain) may lie beyond it
-            "on_edge": [name for name, x, vals in zip(("kp", "ki", "kd"), g or (), study.plan.pid_grid)
-                        if len(vals) > 1 and x != 0 and x in (min(vals), max(vals))]}
-    main = study.plan.track
-    for e in study.plan.etas:
-        ts = select(study.records, exp="tracks" if e == MAIN_ETA else "sweep", shape=main, mode="learn", eta=e)
-        succ = [r.success_step for r in ts]
-        out["sweep"][str(e)] = {
-            "rms": quantiles(math.inf if r.failed else r.rms for r in ts),
-            "tail_rms": quantiles(math.inf if r.failed else r.tail_rms for r in ts),
-            "success": quantiles(s for s in succ if s is not None),
-            "n_success": sum(s is not None for s in succ), "n": len(ts), "lost": _lost(ts)}
-    for r in select(study.records, exp="transfer", mode="frozen"):
-        ref = next((x for x in select(study.records, exp="transfer", mode="reflex")
-                    if x.world_key == r.world_key), None)
-        pid = next((x for x in select(study.records, exp="transfer", mode="pid") if x.world_key == r.world_key), None)
-        row = out["transfer"].setdefault(r.track, {"reflex_tail": [], "pid_tail": [], "frozen_tail": [],
-                                                   "ratio": [], "lost": 0, "pid_lost": 0})
-        row["reflex_tail"].append(ref.tail_rms if ref else math.nan)
-        row["pid_tail"].append(math.inf if pid is None or pid.failed else pid.tail_rms)
-        row["frozen_tail"].append(math.inf if r.failed else r.tail_rms)
-        row["ratio"].append(r.tail_ratio)
-        row["lost"] += int(r.failed)
-        row["pid_lost"] += int(pid is not None and pid.failed)
-    lc = study.learner_config
-    arms = [(f"default: {lc.init} scales {lc.init_scale}", main_trials(study, main, "learn"))]
-    arms += [(v[0], select(study.records, exp="inits", init=v)) for v in study.plan.init_variants]
-    arms += [(f"default init, E_t paired with the pass of t - {k} (rtcldl.sim.pairing)",
-              select(study.records, exp="lag", lag=k)) for k in study.plan.lag_arms]
-    # the gradient arm runs on every built-in track: its row is the main track's
-    arms += [(f"default init, gradient of E^2 through the loop response ({g})",
-              select(study.records, exp="gradient", loop_response=g, shape=main))
-             for g in getattr(study.plan, "gradient_arms", ())]
-    for label, ts in arms:
-        wd = [r.wd_final for r in ts if r.wd_final is not None and not r.failed]
-        pid = {r.world_key: r for r in main_trials(study, main, "pid")}
-        out["inits"][label] = {
-            "tail_ratio": quantiles(r.tail_ratio for r in ts),
-            "tail_ratio_pid": quantiles(math.inf if r.failed else r.tail_rms / pid[r.world_key].tail_rms
-                                        for r in ts if r.world_key in pid),
-            "n_success": sum(r.success_step is not None for r in ts), "n": len(ts), "lost": _lost(ts),
-            "wd_final": np.median(np.array(wd), axis=0).tolist() if wd else []}
-    for g in getattr(study.plan, "gradient_arms", ()):
-        for t in study.plan.tracks:
-            ts = select(study.records, exp="gradient", loop_response=g, shape=t)
-            pid = {r.world_key: r for r in main_trials(study, t, "pid")}
-            out["gradient"][f"{t} ({g})"] = {
-                "n": len(ts), "lost": _lost(ts),
-                "tail_rms": quantiles(math.inf if r.failed else r.tail_rms for r in ts),
-                "tail_ratio": quantiles(r.tail_ratio for r in ts),
-                "tail_ratio_pid": quantiles(math.inf if r.failed else r.tail_rms / pid[r.world_key].tail_rms
-                                            for r in ts if r.world_key in pid)}
-    return out
 
 
 def _cell(text: Any) -> str:
@@ -154,9 +69,22 @@ def _noise_floor_line(study: Study, summary: dict) -> str:
     floor = study.config.noise_std * math.hypot(float(g[0]), float(g[1]))
     goal = ", ".join(f"{t} {fmt(TAIL_VS_PID * v['pid_tail_rms']['median'])}"
                      for t, v in summary["tracks"].items())
-    return (f"Noise floor: the error sensors' noise ({study.config.noise_std:g} of each gain) gives "
+    line = (f"Noise floor: the error sensors' noise ({study.config.noise_std:g} of each gain) gives "
             f"the measured E a floor of {fmt(floor)} RMS that no controller removes (and feedback "
             f"adds to it); the {TAIL_VS_PID} x best-PID target is a tail RMS of {goal}.")
+    fl = summary.get("floor")
+    if fl:
+        # what a perfect anticipation could reach on top of each loop: that loop on a straight
+        below = [t for t, v in fl.items() if v["target"] < v["pid_floor"]["median"]]
+        below_r = [t for t, v in fl.items() if v["target"] < v["reflex_floor"]["median"]]
+        line += (f" The loops themselves on a straight line (noise only; table below): the P reflex "
+                 f"{fmt(next(iter(fl.values()))['reflex_floor']['median'])}, the best PIDs "
+                 + ", ".join(f"{t} {fmt(v['pid_floor']['median'])}" for t, v in fl.items())
+                 + f". The target lies below the floor of a learner on the best PID on "
+                 f"{', '.join(below) or 'no track'}, and below that of a learner on the P reflex on "
+                 f"{', '.join(below_r) or 'no track'}: there, no anticipation on top of that loop "
+                 "can meet it.")
+    return line
 
 
 def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list[str],
@@ -174,7 +102,9 @@ def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list
     for i, c in enumerate(claims, 1):
         lines.append(f"| {i} | {_cell(c.name)} | {_cell(c.equation)} | {_cell(c.paper)} | "
                      f"{_cell(c.detail)} | **{_cell(c.verdict)}** |")
-    targets = [c for c in claims if c.key in ("tail-reflex", "tail-pid", "frozen-random", "success-all")]
+    targets = [c for c in claims if c.key in ("tail-reflex", "tail-pid", "frozen-random", "success-all",
+                                              "frozen-random-measured", "frozen-random-measured-pid")
+               and c.passed is not None]
     if targets:
         lines += ["", f"## The targets (preset `{study.preset}`)", ""]
         for c in targets:
@@ -221,14 +151,26 @@ def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list
         lines.append(f"| {float(e):g} | {_q(v['rms'])} | {_q(v['tail_rms'])} | "
                      f"{fmt(v['success']['median'], 4)} | {v['n_success']}/{v['n']} | {v['lost']} |")
     if summary["transfer"]:
+        arms = list(dict.fromkeys(a for v in summary["transfer"].values() for a in v["arms"]))
         lines += ["", f"## Trained on `{p.track}`, frozen, on tracks never trained on", "",
-                  "| test track | reflex tail | best PID of the training track, tail | frozen tail | "
-                  "frozen / reflex | frozen lost | PID lost |", "|---|---|---|---|---|---|---|"]
+                  "Each arm is trained on the built-in `" + p.track + "` (its own copy per test world: same "
+                  "seed, same network), frozen, then run on the test track; medians over the "
+                  f"{p.transfer_repeats} noise seeds. *PID* is the best PID of `{p.track}` alone on the "
+                  "same worlds (the arm `measured-pid` trains and runs on top of it). Arms: "
+                  + "; ".join(f"`{a}` = {arm_label(None if a == 'paper' else a)}" for a in arms) + ".", "",
+                  "| test track | reflex tail | PID tail | PID / reflex | "
+                  + " | ".join(f"`{a}`: / reflex | `{a}`: / PID | `{a}`: lost" for a in arms) + " |",
+                  "|" + "---|" * (4 + 3 * len(arms))]
         for t, v in summary["transfer"].items():
-            lines.append(f"| {t} | {fmt(float(np.median(v['reflex_tail'])))} | "
-                         f"{fmt(quantiles(v['pid_tail'])['median'])} | {fmt(quantiles(v['frozen_tail'])['median'])} | "
-                         f"{fmt(quantiles(v['ratio'])['median'])} | {v['lost']}/{len(v['ratio'])} | "
-                         f"{v['pid_lost']}/{len(v['ratio'])} |")
+            cells = [t, fmt(float(np.median(v["reflex_tail"]))), fmt(quantiles(v["pid_tail"])["median"]),
+                     fmt(quantiles(v["pid_ratio"])["median"])]
+            for a in arms:
+                x = v["arms"].get(a)
+                cells += ([fmt(quantiles(x["ratio"])["median"]), fmt(quantiles(x["ratio_pid"])["median"]),
+                           f"{x['lost']}/{len(x['ratio'])}"] if x else ["-", "-", "-"])
+            lines.append("| " + " | ".join(cells) + " |")
+        lines += ["", "PID lost: " + ", ".join(f"{t} {v['pid_lost']}/{v['worlds']}"
+                                               for t, v in summary["transfer"].items()) + "."]
     lines += ["", f"## Learner arms: initialisation and error pairing (eta = {MAIN_ETA:g}, track `{p.track}`)", "",
               "| learner | tail ratio to the reflex [q25, q75] | to the best PID [q25, q75] | succeeded | "
               "lost | final weight distance per layer (median) |", "|---|---|---|---|---|---|"]
@@ -236,13 +178,54 @@ def render(study: Study, claims: list[ClaimResult], summary: dict, figures: list
         lines.append(f"| {_cell(k)} | {_q(v['tail_ratio'])} | {_q(v['tail_ratio_pid'])} | "
                      f"{v['n_success']}/{v['n']} | {v['lost']} | "
                      + ", ".join(fmt(x) for x in v["wd_final"]) + " |")
+    if summary.get("floor"):
+        frozen = list(dict.fromkeys(g for v in summary["floor"].values() for g in v["frozen"]))
+        lines += ["", "## The floor: each loop on a straight line (noise only)", "",
+                  f"The P reflex and each track's best PID on a straight line of {p.floor_steps} steps, "
+                  f"{p.repeats} noise seeds: with no bend to anticipate, their tail RMS is what a perfect "
+                  "anticipatory controller on top of that loop could reach on the track (it can cancel "
+                  "the bends, not the loop's response to sensor noise). Ratios are to the best PID's "
+                  f"median tail on the track; the target is {TAIL_VS_PID} x that.", "",
+                  "| track | best PID tail | target | P reflex floor [q25, q75] | / PID | best PID floor "
+                  "[q25, q75] | / PID | target reachable on: P reflex, PID | lost |"
+                  + "".join(f" frozen `{g}` (trained on the track) on the straight |" for g in frozen),
+                  "|---|---|---|---|---|---|---|---|---|" + "---|" * len(frozen)]
+        for t, v in summary["floor"].items():
+            ok = ["yes" if v["target"] >= v[k]["median"] else "no" for k in ("reflex_floor", "pid_floor")]
+            lines.append(f"| {t} | {fmt(v['pid_tail'])} | {fmt(v['target'])} | {_q(v['reflex_floor'])} | "
+                         f"{fmt(v['reflex_floor_vs_pid'])} | {_q(v['pid_floor'])} | {fmt(v['pid_floor_vs_pid'])} | "
+                         f"{ok[0]}, {ok[1]} | {v['n_lost']} |"
+                         + "".join(f" {_q(v['frozen'][g])} |" if g in v["frozen"] else " - |" for g in frozen))
+        if frozen:
+            lines += ["", "The frozen arms on the straight: the loop they were trained in (`measured`: the P "
+                      "reflex; `measured-pid`: the track's best PID) plus what the learnt network adds with "
+                      "nothing to anticipate (its look-ahead sensors carry noise too); above the loop's own "
+                      "floor, that is part of the learner's cost on the track."]
+    if summary.get("bands"):
+        from rtcldl.sim.metrics import BANDS
+
+        heads = [f"{lo:g}-{hi:g}" for lo, hi in zip(BANDS[:-1], BANDS[1:])]
+        hz = ", ".join(f"{lo / study.config.dt:.2g}-{hi / study.config.dt:.2g} Hz"
+                       for lo, hi in zip(BANDS[:-1], BANDS[1:]))
+        lines += ["", "## Where the tail error is: its share per frequency band", "",
+                  "Share of the tail's mean square E^2 in each band (cycles per tick; here "
+                  f"{hz}), median over the worlds whose trial stayed on the line; the lowest band holds "
+                  "the bends and the mean. A learner that steers on its look-ahead sensors closes a second "
+                  "loop through them; where it rings, its share sits in the 0.05-0.15 band.", "",
+                  "| track | controller | tail RMS (median) | " + " | ".join(heads) + " | on the line |",
+                  "|---|---|---|" + "---|" * len(heads) + "---|"]
+        for t, rows in summary["bands"].items():
+            for name, v in rows.items():
+                cells = [f"{100 * x:.0f} %" for x in v["shares"]] or ["-"] * len(heads)
+                lines.append(f"| {t} | {name} | {fmt(v['tail_rms'])} | " + " | ".join(cells)
+                             + f" | {v['kept']}/{v['n']} |")
     if summary.get("gradient"):
         lines += ["", f"## The gradient-following learner on every built-in track (eta = {MAIN_ETA:g})", "",
                   "`ClosedLoopLearner(loop_response=h, adjoint=\"incremental\")`: the gradient of "
                   "1/2 sum E^2 through the reflex loop, `h` its impulse response (`measured`: of E to an "
                   "A_P pulse in this world, `rtcldl.sim.loopresponse`), on the same worlds as the "
                   "main table. `measured-pid`: the same learner on top of the track's best PID "
-                  "reflex instead of the P reflex, `h` measured in that loop (l1-normalised); its "
+                  "reflex instead of the P reflex, `h` measured in that loop (unit energy, `sum h^2 = 1`); its "
                   "ratio to the best PID is that PID with learning over the PID alone.", "",
                   "| track (h) | tail RMS | tail ratio to the reflex [q25, q75], worst | to the best PID "
                   "[q25, q75], worst | lost |", "|---|---|---|---|---|"]
