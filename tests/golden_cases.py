@@ -4,11 +4,14 @@ Each case builds one of the paper's two nets (simulation: 8 x 5 filters ->
 [12, 6, 1]; robot: 48 x 5 filters -> 11 hidden layers of 11 -> 3 with
 ``c = [1, 3, 5]``), feeds it 1000 ticks of seeded random predictors and
 errors with learning on, and records ``A_P`` and the final learner state.
-``python tests/golden_cases.py`` wrote ``tests/data/golden-llvm<N>.npz``; it was
-run once per toolchain (numba 0.68 / LLVM 22 and numba 0.60 / LLVM 14), on the
-code before the layout refactor, and must not be re-run to make a failing
-golden test pass.  The bits depend on the LLVM version: with ``reassoc`` and
-``contract`` it may order and fuse sums differently.
+``python tests/golden_cases.py`` wrote ``tests/data/golden-llvm<N>-<cpu>.npz``; it
+was run once per toolchain (numba 0.68 / LLVM 22 and numba 0.60 / LLVM 14) and
+kind of CPU, on the code before the layout refactor (commit 5d0c52a), and must
+not be re-run on newer code to make a failing golden test pass.  The bits depend
+on the LLVM version and on the CPU numba compiles for: with ``reassoc`` and
+``contract`` LLVM may order and fuse sums differently for another vector width
+or cost model (an Intel AVX-512 part and an AMD Zen 3 differ by up to 2.5e-15
+of A_P's range after 1000 ticks).
 """
 from __future__ import annotations
 
@@ -67,10 +70,40 @@ def digest(a: np.ndarray) -> str:
     return hashlib.sha256(np.ascontiguousarray(a, dtype=np.float64).tobytes()).hexdigest()
 
 
-def golden_path() -> Path:
+def cpu_kind() -> str:
+    """The kind of CPU a recording holds for: vendor and widest vector unit, e.g. ``amd-avx2``."""
+    import platform
+
     import llvmlite.binding
 
-    return Path(__file__).parent / "data" / f"golden-llvm{llvmlite.binding.llvm_version_info[0]}.npz"
+    vendor = platform.machine()
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        info = ""
+    for tag, name in (("GenuineIntel", "intel"), ("AuthenticAMD", "amd")):
+        if tag in info:
+            vendor = name
+    features = llvmlite.binding.get_host_cpu_features()
+    width = ("avx512" if features.get("avx512f") else "avx2" if features.get("avx2")
+             else llvmlite.binding.get_host_cpu_name())
+    return f"{vendor}-{width}"
+
+
+def llvm_major() -> int:
+    import llvmlite.binding
+
+    return llvmlite.binding.llvm_version_info[0]
+
+
+def golden_path(kind: str | None = None) -> Path:
+    """The recording for this toolchain and ``kind`` of CPU (default: this machine's)."""
+    return Path(__file__).parent / "data" / f"golden-llvm{llvm_major()}-{kind or cpu_kind()}.npz"
+
+
+def golden_any_kind() -> list[Path]:
+    """Every recording of this toolchain, whatever CPU it was made on."""
+    return sorted((Path(__file__).parent / "data").glob(f"golden-llvm{llvm_major()}-*.npz"))
 
 
 def record(path: Path) -> None:

@@ -1,5 +1,6 @@
-"""Golden outputs: both paper nets reproduce, bit for bit, what the code recorded before the
-layout refactor (``tests/golden_cases.py``), and a learner saved then still loads and continues."""
+"""Golden outputs: both paper nets reproduce, bit for bit, what the code before the layout
+refactor recorded on this toolchain and kind of CPU (``tests/golden_cases.py``), to rounding on
+a CPU kind with no recording, and a learner saved then still loads and continues."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,13 +8,31 @@ from pathlib import Path
 import numba
 import numpy as np
 import pytest
-from golden_cases import CASES, NETS, build, case_name, digest, drive, golden_path
+from golden_cases import (
+    CASES,
+    NETS,
+    build,
+    case_name,
+    cpu_kind,
+    digest,
+    drive,
+    golden_any_kind,
+    golden_path,
+    llvm_major,
+)
 
 import rtcldl
 
 DATA = Path(__file__).parent / "data"
-GOLDEN = np.load(golden_path()) if golden_path().exists() else None
-SAVED_UNDER = DATA / "golden-llvm22.npz"   # the toolchain golden_sim_learner.npz was written with
+# Bit for bit against the recording of this toolchain and kind of CPU; on a CPU with no
+# recording of its own, to rounding against another CPU's (the fastmath flags let the
+# vector width and cost model reorder sums: up to 2.5e-15 of the range between the two
+# recorded kinds, so 1e-13 leaves room and still catches any change of arithmetic).
+EXACT = golden_path() if golden_path().exists() else None
+_any = golden_any_kind()
+GOLDEN = np.load(EXACT or _any[0]) if _any else None
+SAVED_UNDER = DATA / "golden-llvm22-intel-avx512.npz"  # golden_sim_learner.npz was written there
+CROSS_CPU_RTOL = 1e-13
 
 # The recording is of compiled code (LLVM contracts a*b+c into one fma, and the
 # bits depend on the LLVM version); interpreted Python rounds twice.
@@ -21,17 +40,15 @@ needs_golden = pytest.mark.skipif(numba.config.DISABLE_JIT or GOLDEN is None,
                                   reason=f"no golden outputs for this toolchain ({golden_path().name})")
 
 
-# A measured exception: with LLVM 14 (numba 0.60) the refactored robot net rounds a few
-# reductions differently from the old code (``reassoc`` leaves the order to the compiler and
-# the inlining context changed); its A_P agree to ~2e-15 of their range, weights likewise.
-# With LLVM 22 every case is bit for bit.
-ROUNDING_ONLY = {14: {"robot"}}
+# A measured exception: with LLVM 14 (numba 0.60) on the Intel AVX-512 machine the refactored
+# robot net rounds a few reductions differently from the old code (``reassoc`` leaves the order
+# to the compiler and the inlining context changed); its A_P agree to ~2e-15 of their range,
+# weights likewise.  With LLVM 22 every case is bit for bit.
+ROUNDING_ONLY = {(14, "intel-avx512"): {"robot"}}
 
 
-def _llvm_major() -> int:
-    import llvmlite.binding
-
-    return llvmlite.binding.llvm_version_info[0]
+def _close(a: np.ndarray, want: np.ndarray) -> None:
+    assert np.max(np.abs(a - want)) <= CROSS_CPU_RTOL * np.max(np.abs(want))
 
 
 @needs_golden
@@ -41,8 +58,11 @@ def test_reproduces_recorded_outputs(case):
     learner = build(case)
     a = drive(case, learner)
     want = GOLDEN[f"{name}/A_P"]
-    if case[0] in ROUNDING_ONLY.get(_llvm_major(), ()):
-        assert np.max(np.abs(a - want)) <= 1e-13 * np.max(np.abs(want))
+    if EXACT is None or case[0] in ROUNDING_ONLY.get((llvm_major(), cpu_kind()), ()):
+        _close(a, want)
+        if case[0] == "sim":
+            for l, w in enumerate(learner.network.weights):
+                _close(w, GOLDEN[f"{name}/W{l}"])
         return
     diff = np.flatnonzero(a.view(np.int64) != want.view(np.int64))
     assert diff.size == 0, f"A_P differs first at tick {diff[0]}: {a[diff[0]]!r} vs {want[diff[0]]!r}"
@@ -53,6 +73,20 @@ def test_reproduces_recorded_outputs(case):
             np.testing.assert_array_equal(w, GOLDEN[f"{name}/W{l}"])
 
 
+def test_every_recording_of_a_toolchain_agrees_to_rounding():
+    # the CPU kinds differ only in the order of sums: a recording made with other
+    # arithmetic would show here, whichever machine runs the test
+    files = golden_any_kind()
+    if len(files) < 2:
+        pytest.skip(f"one recording for LLVM {llvm_major()}")
+    ref = np.load(files[0])
+    for f in files[1:]:
+        other = np.load(f)
+        for case in CASES:
+            key = f"{case_name(case)}/A_P"
+            _close(other[key], ref[key])
+
+
 def test_file_saved_before_the_refactor_loads_and_continues():
     case = CASES[0]
     path = DATA / "golden_sim_learner.npz"
@@ -60,7 +94,7 @@ def test_file_saved_before_the_refactor_loads_and_continues():
     np.testing.assert_array_equal(learner.kernel_args[0], np.load(path)["learner_state"])
     assert learner.network.layer_sizes == NETS["sim"][4] and learner.lag == case[1]
     if numba.config.DISABLE_JIT or golden_path() != SAVED_UNDER:
-        pytest.skip("continuing bit for bit needs the toolchain the file was written with")
+        pytest.skip("continuing bit for bit needs the toolchain and kind of CPU the file was written with")
     assert digest(learner.kernel_args[0]) == str(GOLDEN[f"{case_name(case)}/state_sha256"])
     fresh = build(case)
     drive(case, fresh)
