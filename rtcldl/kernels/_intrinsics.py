@@ -9,8 +9,9 @@ one-line contract says, has a scalar twin and is tested directly
   survive the fastmath flags (always on; plain Python);
 * ``views`` -- ``view1d``/``view2d``: slices of a flat array without reference
   counting; ``view1d_i64``: the same, its float64 memory read as int64;
-* ``vector`` -- ``vload``/``vstore``/``vsplat``/``vfma``: eight float64 lanes (used by
-  ``primitives.backprop_update_c``; with ``VECTOR`` False that name is the scalar kernel);
+* ``vector`` -- ``vload``/``vstore`` (masked), ``vload_full``/``vstore_full`` (all eight lanes),
+  ``vsplat``/``vfma``: eight float64 lanes (used by ``primitives.backprop_update_c``; with
+  ``VECTOR`` False that name is the scalar kernel);
 * ``pow2`` -- ``2**k`` from its bits, for ``tanh_``, the libm-free tanh.
 
 With ``RTCLDL_SIMD=0`` (or ``NUMBA_DISABLE_JIT=1``) every group runs its twin
@@ -39,6 +40,10 @@ off, so an 11-long row ran as 8 lanes of epilogue plus 3 scalar iterations.
 0 beyond ``n``; ``vstore`` writes those lanes back.  Both are masked, so they
 never touch an element outside the ``n`` given (safe at the end of any
 array); ``a`` is any C-contiguous float64 array, ``off`` counts elements.
+A masked store costs far more than a plain one on this machine's AMD Zen 3
+(measured: an 11 x 11 ``backprop_update_c`` took 2.7x longer with masked stores
+than with full-width ones and a scalar tail), so ``vload_full``/``vstore_full``
+move all eight lanes unmasked: the caller guarantees ``off + 8 <= a.size``.
 
 tanh.  A libm call per neuron is ~8 ns and keeps LLVM from vectorising a
 layer's activation loop.  ``tanh_(x)`` uses ``tanh|x| = -m / (2 + m)``,
@@ -206,6 +211,12 @@ if not _COMPILED or not VECTOR:
         k = max(0, min(n, WIDTH))
         a.reshape(-1)[off:off + k] = v[:k]
 
+    def vload_full(a, off):
+        return a.reshape(-1)[off:off + WIDTH].copy()
+
+    def vstore_full(a, off, v):
+        a.reshape(-1)[off:off + WIDTH] = v
+
     def vsplat(x):
         return np.full(WIDTH, float(x))
 
@@ -276,6 +287,31 @@ else:
             fn = _masked(builder, "store", ptr.type,
                          ir.FunctionType(ir.VoidType(), [_VEC, ptr.type, _I32, _MASK]))
             builder.call(fn, [args[3], ptr, ir.Constant(_I32, 8), _lanes_below(builder, args[2])])
+            return context.get_dummy_value()
+
+        return sig, codegen
+
+    @intrinsic
+    def vload_full(typingctx, a, off):
+        """Lanes ``a.flat[off:off+8]``, unmasked (``off + 8 <= a.size`` is the caller's duty)."""
+        if not _is_c_f64(a):
+            return None
+        sig = f64x8(a, types.intp)
+
+        def codegen(context, builder, sig, args):
+            return builder.load(_vec_ptr(context, builder, sig.args[0], args[0], args[1]), align=8)
+
+        return sig, codegen
+
+    @intrinsic
+    def vstore_full(typingctx, a, off, v):
+        """Write all eight lanes of ``v`` to ``a.flat[off:off+8]``, unmasked."""
+        if not _is_c_f64(a) or v != f64x8:
+            return None
+        sig = types.none(a, types.intp, f64x8)
+
+        def codegen(context, builder, sig, args):
+            builder.store(args[2], _vec_ptr(context, builder, sig.args[0], args[0], args[1]), align=8)
             return context.get_dummy_value()
 
         return sig, codegen

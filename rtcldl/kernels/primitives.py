@@ -11,7 +11,7 @@ code can assemble other topologies.  A bank's output is channel-major:
 """
 from __future__ import annotations
 
-from ._intrinsics import VECTOR, WIDTH, vfma, vload, vsplat, vstore
+from ._intrinsics import VECTOR, WIDTH, vfma, vload_full, vsplat, vstore_full
 from ._jit import kernel
 from .activations import activate_all, activate_derivative
 from .layout import KIND_IIR
@@ -282,24 +282,46 @@ def backprop_update(W, x, d_next, eta, act, s, y, d):
         d[j] *= activate_derivative(act, s[j], y[j])
 
 
+@kernel(strict=True)
+def _product(a: float, b: float) -> float:
+    """``a * b`` rounded once, as written: strict, so that no caller's ``reassoc`` regroups it."""
+    return a * b
+
+
 if VECTOR:
     @kernel
     def backprop_update_c(W, x, d_next, eta, act, s, y, d):
         """``backprop_update`` for C-contiguous arrays, eight columns at a time (the network
         kernels use this one).  Each lane does the same multiply-adds in the same order as
         ``backprop_update`` (``w * d_k + acc`` and ``c * x_j + w``, one rounding each, as LLVM
-        contracts the scalar loop), so both give the same numbers (tested)."""
+        contracts the scalar loop), so both give the same numbers (tested).
+
+        Full blocks of eight columns use unmasked loads and stores; the last ``n mod 8``
+        columns run as scalars, a column at a time with its delta in a register (masked
+        stores cost more than that whole tail, see ``_intrinsics``).  ``eta d_k`` is
+        formed by ``_product``: inline, ``reassoc`` let LLVM hoist ``eta x_j`` out of the
+        loop over ``k``, and ``(eta x_j) d_k`` rounds differently from ``(eta d_k) x_j``."""
         n_next, n = W.shape
-        for jb in range(0, n, WIDTH):
-            cnt = n - jb
-            xv = vload(x, jb, cnt)
+        jb = 0
+        while jb + WIDTH <= n:
+            xv = vload_full(x, jb)
             acc = vsplat(0.0)
             for k in range(n_next):
                 dk = d_next[k]
-                w = vload(W, k * n + jb, cnt)
+                w = vload_full(W, k * n + jb)
                 acc = vfma(w, vsplat(dk), acc)
-                vstore(W, k * n + jb, cnt, vfma(xv, vsplat(eta * dk), w))
-            vstore(d, jb, cnt, acc)
+                vstore_full(W, k * n + jb, vfma(xv, vsplat(eta * dk), w))
+            vstore_full(d, jb, acc)
+            jb += WIDTH
+        for j in range(jb, n):
+            xj = x[j]
+            acc = 0.0
+            for k in range(n_next):
+                dk = d_next[k]
+                w = W[k, j]
+                acc += w * dk
+                W[k, j] = w + _product(eta, dk) * xj
+            d[j] = acc
         for j in range(n):
             d[j] *= activate_derivative(act, s[j], y[j])
 else:
