@@ -10,8 +10,8 @@ one-line contract says, has a scalar twin and is tested directly
 * ``views`` -- ``view1d``/``view2d``: slices of a flat array without reference
   counting; ``view1d_i64``: the same, its float64 memory read as int64;
 * ``vector`` -- ``vload``/``vstore`` (masked), ``vload_full``/``vstore_full`` (all eight lanes),
-  ``vsplat``/``vfma``: eight float64 lanes (used by ``primitives.backprop_update_c``; with
-  ``VECTOR`` False that name is the scalar kernel);
+  ``vsplat``/``vfma``: eight float64 lanes, and ``sfma``, one lane's multiply-add (used by
+  ``primitives.backprop_update_c``; with ``VECTOR`` False that name is the scalar kernel);
 * ``pow2`` -- ``2**k`` from its bits, for ``tanh_``, the libm-free tanh.
 
 With ``RTCLDL_SIMD=0`` (or ``NUMBA_DISABLE_JIT=1``) every group runs its twin
@@ -224,6 +224,9 @@ if not _COMPILED or not VECTOR:
         # Python has no fused multiply-add before 3.13; with JIT off the
         # scalar kernels do not fuse either, so both paths still agree.
         return a * b + c
+
+    def sfma(a, b, c):
+        return a * b + c
 else:
     class F64x8(types.Type):
         """numba type of an ``<8 x double>`` register value."""
@@ -338,6 +341,21 @@ else:
         def codegen(context, builder, sig, args):
             fn = cgutils.get_or_insert_function(builder.module,
                                                 ir.FunctionType(_VEC, [_VEC] * 3), "llvm.fma.v8f64")
+            return builder.call(fn, args)
+
+        return sig, codegen
+
+    @intrinsic
+    def sfma(typingctx, a, b, c):
+        """``a * b + c`` of three floats with one rounding, in exactly this grouping: unlike
+        ``a * b + c`` written out, a chain of these is never regrouped under ``reassoc``."""
+        if not all(isinstance(t, types.Float) for t in (a, b, c)):
+            return None
+        sig = types.float64(types.float64, types.float64, types.float64)
+
+        def codegen(context, builder, sig, args):
+            fn = cgutils.get_or_insert_function(builder.module,
+                                                ir.FunctionType(_F64, [_F64] * 3), "llvm.fma.f64")
             return builder.call(fn, args)
 
         return sig, codegen

@@ -123,7 +123,10 @@ def _fused_bounds_ok(state, layout, e_global) -> bool:
     dsum = abssum(d)
     for l in range(n_layers - 1, -1, -1):
         W, b, s, y, d, par = _layer_arrays(state, layout, l)
-        step = _step_bound(par, _layer_input(state, layout, l), dsum)
+        # PAR_STEP holds the input's scale until _fused_step replaces it with the step bound
+        # (the plain path recomputes it): each input is summed once per update, not twice.
+        par[PAR_STEP] = _input_scale(_layer_input(state, layout, l))
+        step = _step_bound_scaled(par, par[PAR_STEP], dsum)
         if not (step <= _SAFE and par[PAR_WBOUND] + step <= _SAFE):
             return False
         n_below = W.shape[1]
@@ -141,8 +144,9 @@ def _fused_step(state, layout, e_global):
     for l in range(n_layers - 1, -1, -1):
         W, b, s, y, d, par = _layer_arrays(state, layout, l)
         x = _layer_input(state, layout, l)
-        # d is exact here (the layer above wrote it), so this is the plain path's bound.
-        par[PAR_STEP] = _step_bound(par, x, abssum(d))
+        # d is exact here (the layer above wrote it), so this is the plain path's bound;
+        # _fused_bounds_ok left the input's scale in PAR_STEP.
+        par[PAR_STEP] = _step_bound_scaled(par, par[PAR_STEP], abssum(d))
         if l > 0:
             W_, b_, s_, y_, d_, par_ = _layer_arrays(state, layout, l - 1)
             act = _layer_record(layout, l - 1)[LAY_ACT]
@@ -216,11 +220,37 @@ def network_propagate(state, layout) -> int:
 
 
 @kernel(inline=True)
-def _step_bound(par, x, dsum) -> float:
-    """Upper bound of ``max |change|`` of any weight or bias of a layer this update."""
+def _input_scale(x) -> float:
+    """``max(1, sum |x|)`` of a layer's input (NaN if ``x`` holds one)."""
     ax = abssum(x)
-    ax = 1.0 if ax <= 1.0 else ax  # written so that a NaN survives (max() may drop it)
+    return 1.0 if ax <= 1.0 else ax  # written so that a NaN survives (max() may drop it)
+
+
+@kernel(inline=True)
+def _step_bound_scaled(par, ax, dsum) -> float:
+    """``_step_bound`` given the input's scale ``ax = _input_scale(x)`` (the fused path).
+
+    The expression of the code before, so the same bits (checked on every golden case).
+    Here a regrouped product that overflows only sends the tick down the plain path, whose
+    bound (``_step_bound``) is computed in a fixed order."""
     return (abs(par[PAR_ETA]) + abs(par[PAR_ETA_B])) * dsum * ax
+
+
+@kernel(strict=True)
+def _bound_product(eta: float, dsum: float, ax: float) -> float:
+    """``(eta * dsum) * ax`` in this order (strict: no fastmath flag, kept when inlined).
+
+    Regrouped as ``eta * (dsum * ax)`` it overflows where the bound does not, and for a
+    layer with learning rate 0 gives ``0 * inf = NaN``: a refused update.  The grouping
+    LLVM picks under ``reassoc`` changed with the inlining context (found by the tests)."""
+    return (eta * dsum) * ax
+
+
+@kernel(inline=True)
+def _step_bound(par, x, dsum) -> float:
+    """Upper bound of ``max |change|`` of any weight or bias of a layer this update (the
+    plain path's exact checks rest on it, so its product is never regrouped)."""
+    return _bound_product(abs(par[PAR_ETA]) + abs(par[PAR_ETA_B]), dsum, _input_scale(x))
 
 
 @kernel

@@ -11,10 +11,22 @@ code can assemble other topologies.  A bank's output is channel-major:
 """
 from __future__ import annotations
 
-from ._intrinsics import VECTOR, WIDTH, vfma, vload_full, vsplat, vstore_full
+from ._intrinsics import VECTOR, WIDTH, sfma, vfma, vload_full, vsplat, vstore_full
 from ._jit import kernel
 from .activations import activate_all, activate_derivative
 from .layout import KIND_IIR
+
+
+@kernel(strict=True)
+def _times(a: float, b: float) -> float:
+    """``a * b``, never regrouped with the factors of ``b``.
+
+    ``d * f'(s)`` with ``f'`` a product (``(0.5 + y)(0.5 - y)``) is a product of three;
+    under ``reassoc`` LLVM regrouped it where ``activate_derivative`` was inlined and not
+    where it was called, and whether it is inlined depends on which kernels came from
+    numba's cache: a fresh compile and a cached one gave different last bits.  This one
+    multiply is compiled strict (no fastmath flag), which LLVM keeps when it inlines it."""
+    return a * b
 
 
 # --- filter banks -------------------------------------------------------------------------
@@ -145,7 +157,7 @@ def output_deltas(e, act, s, y, d):
     broadcast = e.shape[0] == 1
     for k in range(d.shape[0]):
         ek = e[0] if broadcast else e[k]
-        d[k] = ek * activate_derivative(act, s[k], y[k])
+        d[k] = _times(ek, activate_derivative(act, s[k], y[k]))
 
 
 @kernel
@@ -174,7 +186,7 @@ def backprop_deltas(W_next, d_next, act, s, y, d):
         for j in range(n):
             d[j] += W_next[k, j] * dk
     for j in range(n):
-        d[j] *= activate_derivative(act, s[j], y[j])
+        d[j] = _times(d[j], activate_derivative(act, s[j], y[j]))
 
 
 @kernel
@@ -201,7 +213,7 @@ def local_deltas(W_next, e_global, act, s, y, d):
         for j in range(n):
             d[j] += W_next[k, j]
     for j in range(n):
-        d[j] *= e_global * activate_derivative(act, s[j], y[j])
+        d[j] = _times(_times(d[j], e_global), activate_derivative(act, s[j], y[j]))
 
 
 @kernel
@@ -279,13 +291,7 @@ def backprop_update(W, x, d_next, eta, act, s, y, d):
             d[j] += w * dk
             W[k, j] = w + c * x[j]
     for j in range(n):
-        d[j] *= activate_derivative(act, s[j], y[j])
-
-
-@kernel(strict=True)
-def _product(a: float, b: float) -> float:
-    """``a * b`` rounded once, as written: strict, so that no caller's ``reassoc`` regroups it."""
-    return a * b
+        d[j] = _times(d[j], activate_derivative(act, s[j], y[j]))
 
 
 if VECTOR:
@@ -298,9 +304,11 @@ if VECTOR:
 
         Full blocks of eight columns use unmasked loads and stores; the last ``n mod 8``
         columns run as scalars, a column at a time with its delta in a register (masked
-        stores cost more than that whole tail, see ``_intrinsics``).  ``eta d_k`` is
-        formed by ``_product``: inline, ``reassoc`` let LLVM hoist ``eta x_j`` out of the
-        loop over ``k``, and ``(eta x_j) d_k`` rounds differently from ``(eta d_k) x_j``."""
+        stores cost more than that whole tail, see ``_intrinsics``).  The tail's
+        multiply-adds are ``sfma``, the lanes' own operation: written as ``acc += w * d_k``,
+        ``reassoc`` let LLVM regroup the sum over ``k`` or hoist ``eta x_j``, depending on
+        where the kernel was inlined -- different bits between a fresh compile and the
+        cache (found by ``tests/test_kernels_learn.py``)."""
         n_next, n = W.shape
         jb = 0
         while jb + WIDTH <= n:
@@ -319,11 +327,11 @@ if VECTOR:
             for k in range(n_next):
                 dk = d_next[k]
                 w = W[k, j]
-                acc += w * dk
-                W[k, j] = w + _product(eta, dk) * xj
+                acc = sfma(w, dk, acc)
+                W[k, j] = sfma(xj, eta * dk, w)
             d[j] = acc
         for j in range(n):
-            d[j] *= activate_derivative(act, s[j], y[j])
+            d[j] = _times(d[j], activate_derivative(act, s[j], y[j]))
 else:
     @kernel
     def backprop_update_c(W, x, d_next, eta, act, s, y, d):
@@ -364,4 +372,4 @@ def local_update(W, x, d_next, eta, e_global, act, s, y, d):
             d[j] += w
             W[k, j] = w + c * x[j]
     for j in range(n):
-        d[j] *= e_global * activate_derivative(act, s[j], y[j])
+        d[j] = _times(_times(d[j], e_global), activate_derivative(act, s[j], y[j]))
