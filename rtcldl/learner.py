@@ -39,6 +39,19 @@ _step = _k.learner_step
 _step_vec = _k.learner_step_vec
 
 
+@functools.lru_cache(maxsize=None)
+def _exact_step():
+    """``learner_step`` for exactly ``(C float64 vector, C float64 vector, float)``: any other
+    argument raises ``TypeError`` from numba's dispatcher instead of being converted (see
+    ``kernels._jit.exact``).  Built on first use; with numba's cache that is a load."""
+    from numba import types
+
+    from .kernels._jit import exact
+
+    vec = types.Array(types.float64, 1, "C")
+    return exact(_step, types.float64(vec, vec, types.float64))
+
+
 def error_filter_sos(error_filter: Any) -> np.ndarray:
     """Normalise an error filter to a ``(n_sections, 6)`` SOS array.
 
@@ -165,6 +178,7 @@ class ClosedLoopLearner:
         views["scalars"][L.LS_LEARNING] = 1.0
 
         self._state, self._layout, self._packed = state, layout, packed
+        self._exact = _exact_step()
         self._c, self._ef_state, self._scalars = views["c"], views["ef_state"], views["scalars"]
         self._sos = sos
         self._lag = lag
@@ -200,11 +214,25 @@ class ClosedLoopLearner:
         DivergenceError
             The update would make a weight non-finite; it was not applied.
         """
-        x = predictors
-        # Fast path: the checks below cost ~0.1 us; the kernel validates values.
+        # Fast path: a float (also numpy.float64) and whatever numba's dispatcher types as a
+        # C-contiguous float64 vector run the kernel; numba refuses anything else with a
+        # TypeError (try costs nothing until it raises), and that input is converted and
+        # checked by _step_other.  The kernel validates the values.
+        if isinstance(error, float):
+            try:
+                a = self._exact(self._packed, predictors, error)
+            except TypeError:
+                return self._step_other(predictors, error)
+            if a - a != 0.0:  # NaN (refused or diverged) or inf; cheaper than isfinite
+                self._raise_tick(predictors, error)
+            return a
+        return self._step_other(predictors, error)
+
+    def _step_other(self, x: Any, error: Any) -> float:
+        """``step`` for inputs off the fast path: convert, then let numba dispatch."""
         if x.__class__ is not _ndarray or x.dtype is not F64 or x.ndim != 1:
             x = as_float_array(x, "predictors", ndim=1, finite=False)
-        if isinstance(error, float):  # also numpy.float64
+        if isinstance(error, float):
             a = _step(self._packed, x, error)
         else:
             a = _step_vec(self._packed, x, self._error_array(error))

@@ -75,3 +75,21 @@ def kernel(fn=None, *, inline: bool = False, strict: bool = False):
     if fn is None:
         return lambda f: njit(**opts)(f)
     return njit(**opts)(fn)
+
+
+def exact(dispatcher, signature):
+    """A second dispatcher of ``dispatcher``'s kernel that has exactly ``signature`` and
+    compiles nothing else: a call with other argument types raises numba's ``TypeError``
+    (it does not convert arrays, nor compile a new specialisation).
+
+    For the one per-tick call from Python (``ClosedLoopLearner.step``): numba's own type
+    check of the arguments is cheaper than checking their flags in Python (measured), and
+    a caller catches the ``TypeError`` to take its converting path.  Same flags, same
+    cache as ``kernel``.  With ``NUMBA_DISABLE_JIT=1`` the plain function is returned.
+    """
+    fn = getattr(dispatcher, "py_func", dispatcher)
+    if not hasattr(dispatcher, "py_func"):
+        return fn
+    opts = dict(cache=True, fastmath=set(FASTMATH), error_model="numpy", inline="never")
+    return njit(signature, **opts)(fn)
+

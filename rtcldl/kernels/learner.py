@@ -15,7 +15,7 @@ Reading path of one tick (``lag=1``, scalar error): four files
 ----------------------------------------------------------------
 ::
 
-    rtcldl/learner.py     ClosedLoopLearner.step        (dtype fast path, then:)
+    rtcldl/learner.py     ClosedLoopLearner.step        (exact-type dispatch, then:)
     kernels/learner.py    learner_step(packed, x, E)    (the state and layout views of one buffer)
       (this file)           learner_tick(state, layout, x, E)   (refuses non-finite E / bad x)
                               _tick
