@@ -32,6 +32,12 @@ Reading path of one tick (``lag=1``, scalar error): four files
                                 _forward (network.py) -> dense_forward -> activate_all
                                 A_P = c . y             (this file)
 
+The steps of a tick above the arithmetic (``_tick``, ``_learn``, ``_checked_tick``, the
+walkers ``_forward``, ``network_learn_stored`` and ``_bank_advance``) are inlined
+(``kernel(inline=True)``): as calls, each passed a dozen array structs and numba wrapped
+every call in reference-count calls (no-ops on borrowed views, but calls), ~0.25 us of the
+simulation net's 0.75 us batch tick (measured; the loop kernels below stay calls).
+
 ``primitives.py`` holds the arithmetic (one bank sample, one dense layer);
 ``network.py`` walks the layers; this file sequences a tick and
 holds the error filter's biquad cascade.  ``python tests/test_reading_path.py``
@@ -189,13 +195,13 @@ def learner_clear_status(state, layout):
     _learner_arrays(state, layout)[3][LS_STATUS] = OK
 
 
-@kernel
+@kernel(inline=True)
 def _set_status(state, layout, st):
     _learner_arrays(state, layout)[3][LS_STATUS] = st
     return math.nan
 
 
-@kernel
+@kernel(inline=True)
 def _learn(state, layout, net_state, net_layout, e) -> int:
     """Error filter (if any), then back-propagation and update; filter state is
     committed only when the update succeeds."""
@@ -257,7 +263,7 @@ def learner_check(state, layout, x, e) -> int:
     return OK
 
 
-@kernel
+@kernel(inline=True)
 def _tick(state, layout, x, e) -> float:
     """A tick on inputs already accepted by ``learner_check``."""
     bank_state, bank_layout, net_state, net_layout = _learner_parts(state, layout)
@@ -334,7 +340,7 @@ def learner_step_vec(packed, x, e) -> float:
     return _checked_tick(state, layout, x, e)
 
 
-@kernel
+@kernel(inline=True)
 def _checked_tick(state, layout, x, e) -> float:
     # A refused input returns before anything is written, so the caller can
     # re-derive the reason with learner_check and the state is untouched.

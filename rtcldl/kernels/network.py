@@ -75,7 +75,7 @@ _SAFE = 1e300
 
 
 # --- forward -------------------------------------------------------------------------------
-@kernel
+@kernel(inline=True)
 def _forward(state, layout, u) -> int:
     """``network_forward`` without the input check (``u`` has the right length)."""
     scalars, inp, err = _net_arrays(state, layout)
@@ -162,7 +162,7 @@ def _fused_step(state, layout, e_global):
     _net_arrays(state, layout)[0][NS_UPDATES] += 1.0
 
 
-@kernel
+@kernel(inline=True)
 def network_learn_stored(state, layout) -> int:
     """Back-propagate the error already in the error slot and update every layer.
 
@@ -228,12 +228,8 @@ def _input_scale(x) -> float:
 
 @kernel(inline=True)
 def _step_bound_scaled(par, ax, dsum) -> float:
-    """``_step_bound`` given the input's scale ``ax = _input_scale(x)`` (the fused path).
-
-    The expression of the code before, so the same bits (checked on every golden case).
-    Here a regrouped product that overflows only sends the tick down the plain path, whose
-    bound (``_step_bound``) is computed in a fixed order."""
-    return (abs(par[PAR_ETA]) + abs(par[PAR_ETA_B])) * dsum * ax
+    """``_step_bound`` given the input's scale ``ax = _input_scale(x)`` (the fused path)."""
+    return _bound_product(abs(par[PAR_ETA]) + abs(par[PAR_ETA_B]), dsum, ax)
 
 
 @kernel(strict=True)
@@ -250,7 +246,7 @@ def _bound_product(eta: float, dsum: float, ax: float) -> float:
 def _step_bound(par, x, dsum) -> float:
     """Upper bound of ``max |change|`` of any weight or bias of a layer this update (the
     plain path's exact checks rest on it, so its product is never regrouped)."""
-    return _bound_product(abs(par[PAR_ETA]) + abs(par[PAR_ETA_B]), dsum, _input_scale(x))
+    return _step_bound_scaled(par, _input_scale(x), dsum)
 
 
 @kernel

@@ -81,7 +81,7 @@ def delay_bank_step(taps, x, out):
         out[base] = x[c]
 
 
-@kernel
+@kernel(inline=True)
 def _bank_advance(kind, coef, zi, x, out):
     """One sample through a bank of either kind (``BANK_KIND``): biquads or a delay line."""
     if kind == KIND_IIR:
