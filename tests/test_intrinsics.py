@@ -1,5 +1,5 @@
 """The fenced layer (``rtcldl.kernels._intrinsics``) tested directly: borrowed views, masked
-vector loads/stores, pow2.
+and full vector loads/stores, the scalar fma, pow2.
 
 Each contract is checked against whatever implementation is active: the LLVM
 intrinsics (default), their scalar twins (``RTCLDL_SIMD=0``), or plain Python
@@ -156,6 +156,64 @@ def test_masked_ops_on_a_2d_array_count_flat_elements():
     want = np.zeros((3, 4))
     want.ravel()[5:8] = 2.0 * W.ravel()[5:8] + 1.0
     np.testing.assert_array_equal(out, want)
+
+
+@kernel
+def _full_load_store(src, off, dst, doff):
+    _intrinsics.vstore_full(dst, doff, _intrinsics.vfma(_intrinsics.vload_full(src, off),
+                                                        _intrinsics.vsplat(2.0), _intrinsics.vsplat(1.0)))
+
+
+@vector
+@pytest.mark.parametrize("off", [0, 1, 3])
+def test_full_load_and_store_move_exactly_eight_elements(off):
+    size = 8 + off + 2
+    src = np.arange(1.0, size + 1.0)
+    dst = np.full(size, -5.0)
+    _full_load_store(src, off, dst, off)
+    want = np.full(size, -5.0)
+    want[off:off + 8] = 2.0 * src[off:off + 8] + 1.0
+    np.testing.assert_array_equal(dst, want)               # eight written, nothing else
+
+
+@vector
+def test_full_load_and_store_flush_with_the_end_of_a_2d_array():
+    W = np.arange(16.0).reshape(2, 8)
+    out = np.zeros((2, 8))
+    _full_load_store(W, 8, out, 8)                         # row 1, the last eight elements
+    np.testing.assert_array_equal(out[0], 0.0)
+    np.testing.assert_array_equal(out[1], 2.0 * W[1] + 1.0)
+
+
+@kernel
+def _sfma_chain(a, b):
+    acc = 0.0
+    for i in range(a.shape[0]):
+        acc = _intrinsics.sfma(a[i], b[i], acc)
+    return acc
+
+
+@vector
+def test_sfma_is_a_left_to_right_chain_of_single_roundings():
+    rng = np.random.default_rng(5)
+    a, b = rng.normal(size=37), rng.normal(size=37)
+    if JIT:
+        # one rounding per step: (1 + 2^-30)^2 - (1 + 2^-29) = 2^-60 exactly
+        x = np.array([1.0 + 2.0 ** -30, 1.0])
+        y = np.array([1.0 + 2.0 ** -30, -(1.0 + 2.0 ** -29)])
+        assert _sfma_chain(x[::-1].copy(), y[::-1].copy()) == 2.0 ** -60
+    # the same numbers as a Python loop that rounds the way the chain does
+    want = 0.0
+    for ai, bi in zip(a, b):
+        want = _round_fma(ai, bi, want) if JIT else ai * bi + want
+    assert _sfma_chain(a, b) == want
+
+
+def _round_fma(a, b, c):
+    """``a * b + c`` with one rounding, exactly (Python's fractions)."""
+    from fractions import Fraction
+
+    return float(Fraction(a) * Fraction(b) + Fraction(c))
 
 
 @kernel
