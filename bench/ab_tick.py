@@ -2,7 +2,7 @@
 
 Usage::
 
-    python bench/ab_tick.py [--repeats 21] [--old PATH/TO/rtcldl ...] [--parts] [--json FILE]
+    python bench/ab_tick.py [--repeats 21] [--old PATH/TO/rtcldl ...] [--parts] [--bits] [--json FILE]
 
 The package is copied to a temporary directory once per variant, under another
 name (``rtcldl_ab_<variant>``), and imported with ``RTCLDL_SIMD`` set for that
@@ -15,6 +15,11 @@ copy of another checkout's package.  Reported: the median per-tick time of
 each variant's ratio to ``all`` (> 1: slower without it, i.e. the intrinsic pays).
 The first run compiles every copy (a few minutes; the copies and their caches stay in
 ``$TMPDIR/rtcldl-ab``); nothing is asserted.
+
+``--bits`` compares, instead of timing, every variant with ``all`` on the golden cases of
+``tests/golden_cases.py`` (both paper nets, 1000 ticks each): how many of ``A_P``, the
+weights and the whole state differ bit for bit (``--old`` against the current code is the
+check that a speed-up changed no number).
 
 ``--parts`` adds, per variant, where a tick's time goes (interleaved with the rest): an empty
 kernel with the tick's arguments (numba's dispatch and unboxing), the tick with learning off
@@ -72,6 +77,45 @@ def make(pkg, net: str):
     return pkg.ClosedLoopLearner(bank, nw, output_weights=c)
 
 
+def _golden_run(pkg, case):
+    """``tests/golden_cases.py``'s build and drive of ``case``, on the package ``pkg``."""
+    from golden_cases import EF, NETS as GNETS, T
+
+    net, lag, prop, driver, bias, ef = case
+    m, k, tmin, tmax, layers, c, eta = GNETS[net]
+    bank = pkg.FilterBank(m, k, tmin, tmax, q=0.51)
+    nw = pkg.Network(bank.n_outputs, layers, activation="tanh", learning_rate=eta, seed=3,
+                     init="uniform_symmetric", propagation=prop, bias=bias,
+                     bias_learning_rate=eta / 2 if bias else 0.0)
+    lrn = pkg.ClosedLoopLearner(bank, nw, output_weights=c, lag=lag, error_filter=EF if ef else None)
+    rng = np.random.default_rng(11)
+    P = 0.3 * rng.normal(size=(T, m))
+    if driver == "run_vec":
+        a = lrn.run(P, 0.1 * rng.normal(size=(T, layers[-1])))
+    else:
+        E = 0.1 * rng.normal(size=T)
+        a = lrn.run(P, E) if driver == "run" else np.array([lrn.step(P[t], float(E[t])) for t in range(T)])
+    return a, np.concatenate([w.ravel() for w in lrn.network.weights]), lrn.kernel_args[0].copy()
+
+
+def bits(pkgs: dict) -> int:
+    """Print, per golden case and variant, the entries that differ from ``all`` bit for bit."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from golden_cases import CASES, case_name
+
+    print(f"{'case':40s} {'variant':9s} {'A_P':>5s} {'weights':>8s} {'state':>6s}  (entries differing "
+          "bit for bit from 'all')")
+    for case in CASES:
+        ref = _golden_run(pkgs["all"], case)
+        for v, pkg in pkgs.items():
+            if v == "all":
+                continue
+            got = _golden_run(pkg, case)
+            n = [int(np.count_nonzero(a.view(np.int64) != b.view(np.int64))) for a, b in zip(ref, got)]
+            print(f"{case_name(case):40s} {v:9s} {n[0]:5d} {n[1]:8d} {n[2]:6d}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=21)
@@ -85,6 +129,8 @@ def main(argv=None) -> int:
                          "machine); wall: perf_counter")
     ap.add_argument("--json", metavar="FILE")
     ap.add_argument("--parts", action="store_true", help="also time the parts of a tick")
+    ap.add_argument("--bits", action="store_true",
+                    help="compare the variants' numbers on the golden cases instead of timing")
     args = ap.parse_args(argv)
     if args.parts:
         import numba
@@ -103,6 +149,8 @@ def main(argv=None) -> int:
         label = "old" if i == 0 else f"old{i + 1}"
         pkgs[label] = load(f"rtcldl_ab_{label}", old, None, tmp)
 
+    if args.bits:
+        return bits(pkgs)
     T = args.ticks
     results, paired = {}, {}
     for net in NETS:
