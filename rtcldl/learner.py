@@ -178,7 +178,8 @@ class ClosedLoopLearner:
         views["scalars"][L.LS_LEARNING] = 1.0
 
         self._state, self._layout, self._packed = state, layout, packed
-        self._exact = _exact_step()
+        # the fast step (a numba cache load, ~0.3 s, once per process); the adjoint mode has its own
+        self._exact = _exact_step() if loop_response is None else None
         self._c, self._ef_state, self._scalars = views["c"], views["ef_state"], views["scalars"]
         self._sos = sos
         self._lag = lag
