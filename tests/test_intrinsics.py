@@ -1,5 +1,5 @@
-"""The fenced layer (``rtcldl.kernels._intrinsics``) tested directly: borrowed views, masked
-and full vector loads/stores, the scalar fma, pow2.
+"""The fenced layer (``rtcldl.kernels._intrinsics``) tested directly: borrowed views, vector
+loads/stores and fma, the scalar fma, pow2.
 
 Each contract is checked against whatever implementation is active: the LLVM
 intrinsics (default), their scalar twins (``RTCLDL_SIMD=0``), or plain Python
@@ -115,47 +115,9 @@ def test_view1d_i64_reads_and_writes_the_int64_bits_of_its_slice(off, n):
     np.testing.assert_array_equal(a[outside].view(np.int64), before[outside].view(np.int64))
 
 
-# --- masked vector loads and stores ---------------------------------------------------
+# --- vector loads and stores ---------------------------------------------------
 vector = pytest.mark.skipif(JIT and not _intrinsics.VECTOR,
                             reason="vector intrinsics switched off (RTCLDL_SIMD)")
-
-
-@kernel
-def _load_store(src, off, n, dst, doff):
-    v = _intrinsics.vload(src, off, n)
-    _intrinsics.vstore(dst, doff, n, _intrinsics.vfma(v, _intrinsics.vsplat(2.0), _intrinsics.vsplat(1.0)))
-    # every lane, including those >= n (which must have loaded as 0)
-    full = np.empty(_intrinsics.WIDTH)
-    _intrinsics.vstore(full, 0, _intrinsics.WIDTH, v)
-    return full
-
-
-@vector
-@pytest.mark.parametrize("n", range(10))
-@pytest.mark.parametrize("end", ["start", "end"])
-def test_masked_load_and_store_touch_only_n_elements(n, end):
-    size = 9
-    src = np.arange(1.0, size + 1.0)
-    k = min(n, _intrinsics.WIDTH)
-    off = 0 if end == "start" else size - k   # flush with either end of the array
-    dst = np.full(size, -5.0)
-    lanes = _load_store(src, off, n, dst, off)
-    want_lanes = np.zeros(_intrinsics.WIDTH)
-    want_lanes[:k] = src[off:off + k]
-    np.testing.assert_array_equal(lanes, want_lanes)       # lanes >= n read as 0
-    want = np.full(size, -5.0)
-    want[off:off + k] = 2.0 * src[off:off + k] + 1.0
-    np.testing.assert_array_equal(dst, want)               # nothing outside written
-
-
-@vector
-def test_masked_ops_on_a_2d_array_count_flat_elements():
-    W = np.arange(12.0).reshape(3, 4)
-    out = np.zeros((3, 4))
-    _load_store(W, 5, 3, out, 5)          # flat elements 5, 6, 7 = row 1, columns 1..3
-    want = np.zeros((3, 4))
-    want.ravel()[5:8] = 2.0 * W.ravel()[5:8] + 1.0
-    np.testing.assert_array_equal(out, want)
 
 
 @kernel
@@ -219,9 +181,9 @@ def _round_fma(a, b, c):
 @kernel
 def _fma(a, b, c):
     out = np.empty(_intrinsics.WIDTH)
-    v = _intrinsics.vfma(_intrinsics.vload(a, 0, 8), _intrinsics.vload(b, 0, 8),
-                         _intrinsics.vload(c, 0, 8))
-    _intrinsics.vstore(out, 0, _intrinsics.WIDTH, v)
+    v = _intrinsics.vfma(_intrinsics.vload_full(a, 0), _intrinsics.vload_full(b, 0),
+                         _intrinsics.vload_full(c, 0))
+    _intrinsics.vstore_full(out, 0, v)
     return out
 
 

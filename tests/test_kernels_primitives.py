@@ -162,7 +162,7 @@ def test_fused_backprop_update_kernels_match_the_twin_and_each_other(n_next, n, 
     for d, Wk in outs[1:]:  # the same numbers bit for bit, whichever kernel or layout
         np.testing.assert_array_equal(d, outs[0][0])
         np.testing.assert_array_equal(Wk, outs[0][1])
-    # the vector kernel's masked stores touch nothing outside its arrays
+    # the vector kernel's full-width stores touch nothing outside its arrays
     buf = np.full(W.size + 16, 7.0)
     Wv = buf[8:8 + W.size].reshape(W.shape)
     Wv[:] = W

@@ -9,9 +9,9 @@ one-line contract says, has a scalar twin and is tested directly
   survive the fastmath flags (always on; plain Python);
 * ``views`` -- ``view1d``/``view2d``: slices of a flat array without reference
   counting; ``view1d_i64``: the same, its float64 memory read as int64;
-* ``vector`` -- ``vload``/``vstore`` (masked), ``vload_full``/``vstore_full`` (all eight lanes),
-  ``vsplat``/``vfma``: eight float64 lanes, and ``sfma``, one lane's multiply-add (used by
-  ``primitives.backprop_update_c``; with ``VECTOR`` False that name is the scalar kernel);
+* ``vector`` -- ``vload_full``/``vstore_full``/``vsplat``/``vfma``: eight float64 lanes, and
+  ``sfma``, one lane's multiply-add (used by ``primitives.backprop_update_c``; with ``VECTOR``
+  False that name is the scalar kernel);
 * ``pow2`` -- ``2**k`` from its bits, for ``tanh_``, the libm-free tanh.
 
 With ``RTCLDL_SIMD=0`` (or ``NUMBA_DISABLE_JIT=1``) every group runs its twin
@@ -36,14 +36,11 @@ ordinary slices), no bounds check (the layouts are built and checked in Python).
 Vectors.  The robot net's hidden layers are 11 wide.  LLVM's loop vectoriser
 starts its vector body at 16 iterations and numba leaves the SLP vectoriser
 off, so an 11-long row ran as 8 lanes of epilogue plus 3 scalar iterations.
-``vload(a, off, n)`` reads ``a.flat[off:off + min(n, 8)]`` into lanes that are
-0 beyond ``n``; ``vstore`` writes those lanes back.  Both are masked, so they
-never touch an element outside the ``n`` given (safe at the end of any
-array); ``a`` is any C-contiguous float64 array, ``off`` counts elements.
-A masked store costs far more than a plain one on this machine's AMD Zen 3
-(measured: an 11 x 11 ``backprop_update_c`` took 2.7x longer with masked stores
-than with full-width ones and a scalar tail), so ``vload_full``/``vstore_full``
-move all eight lanes unmasked: the caller guarantees ``off + 8 <= a.size``.
+``vload_full(a, off)`` reads ``a.flat[off:off + 8]`` into eight lanes, ``vstore_full``
+writes them back, unmasked: the caller guarantees ``off + 8 <= a.size``; ``a`` is any
+C-contiguous float64 array, ``off`` counts elements.  Masked loads and stores (for the
+last ``n mod 8`` columns) were tried and removed: on this machine's AMD Zen 3 an 11 x 11
+``backprop_update_c`` took ~2x longer with them than with full blocks and a scalar tail.
 
 tanh.  A libm call per neuron is ~8 ns and keeps LLVM from vectorising a
 layer's activation loop.  ``tanh_(x)`` uses ``tanh|x| = -m / (2 + m)``,
@@ -117,7 +114,6 @@ if _COMPILED and INTRINSICS:
     _VEC = ir.VectorType(_F64, WIDTH)
     _I32 = ir.IntType(32)
     _I64 = ir.IntType(64)
-    _MASK = ir.VectorType(ir.IntType(1), WIDTH)
 
 
 # --- borrowed views -------------------------------------------------------------------
@@ -201,16 +197,6 @@ else:
 
 # --- eight lanes ------------------------------------------------------------------------
 if not _COMPILED or not VECTOR:
-    def vload(a, off, n):
-        v = np.zeros(WIDTH)
-        k = max(0, min(n, WIDTH))
-        v[:k] = a.reshape(-1)[off:off + k]
-        return v
-
-    def vstore(a, off, n, v):
-        k = max(0, min(n, WIDTH))
-        a.reshape(-1)[off:off + k] = v[:k]
-
     def vload_full(a, off):
         return a.reshape(-1)[off:off + WIDTH].copy()
 
@@ -245,54 +231,12 @@ else:
         v = builder.insert_element(ir.Constant(vty, ir.Undefined), value, ir.Constant(_I32, 0))
         return builder.shuffle_vector(v, v, ir.Constant(ir.VectorType(_I32, WIDTH), [0] * WIDTH))
 
-    def _lanes_below(builder, n):
-        lanes = ir.Constant(ir.VectorType(_I64, WIDTH), list(range(WIDTH)))
-        return builder.icmp_signed("<", lanes, _splat(builder, n, ir.VectorType(_I64, WIDTH)))
-
     def _vec_ptr(context, builder, aty, a, off):
         arr = make_array(aty)(context, builder, a)
         return builder.bitcast(builder.gep(arr.data, [off]), _VEC.as_pointer())
 
-    def _masked(builder, kind, ptr_type, fnty):
-        # Intrinsic names carry the pointer type: "p0v8f64" for typed
-        # pointers (LLVM 14), "p0" for opaque ones.
-        p = "p0" if str(ptr_type) == "ptr" else "p0v8f64"
-        return cgutils.get_or_insert_function(builder.module, fnty, f"llvm.masked.{kind}.v8f64.{p}")
-
     def _is_c_f64(a):
         return isinstance(a, types.Array) and a.layout == "C" and a.dtype == types.float64
-
-    @intrinsic
-    def vload(typingctx, a, off, n):
-        """Lanes ``a.flat[off:off+n]`` (at most 8), zero beyond ``n``."""
-        if not _is_c_f64(a):
-            return None
-        sig = f64x8(a, types.intp, types.intp)
-
-        def codegen(context, builder, sig, args):
-            ptr = _vec_ptr(context, builder, sig.args[0], args[0], args[1])
-            fn = _masked(builder, "load", ptr.type,
-                         ir.FunctionType(_VEC, [ptr.type, _I32, _MASK, _VEC]))
-            return builder.call(fn, [ptr, ir.Constant(_I32, 8), _lanes_below(builder, args[2]),
-                                     ir.Constant(_VEC, None)])
-
-        return sig, codegen
-
-    @intrinsic
-    def vstore(typingctx, a, off, n, v):
-        """Write lanes ``< n`` of ``v`` to ``a.flat[off:off+n]``."""
-        if not _is_c_f64(a) or v != f64x8:
-            return None
-        sig = types.none(a, types.intp, types.intp, f64x8)
-
-        def codegen(context, builder, sig, args):
-            ptr = _vec_ptr(context, builder, sig.args[0], args[0], args[1])
-            fn = _masked(builder, "store", ptr.type,
-                         ir.FunctionType(ir.VoidType(), [_VEC, ptr.type, _I32, _MASK]))
-            builder.call(fn, [args[3], ptr, ir.Constant(_I32, 8), _lanes_below(builder, args[2])])
-            return context.get_dummy_value()
-
-        return sig, codegen
 
     @intrinsic
     def vload_full(typingctx, a, off):
