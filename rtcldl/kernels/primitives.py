@@ -11,10 +11,22 @@ code can assemble other topologies.  A bank's output is channel-major:
 """
 from __future__ import annotations
 
-from ._intrinsics import VECTOR, WIDTH, vfma, vload, vsplat, vstore
+from ._intrinsics import VECTOR, WIDTH, sfma, vfma, vload_full, vsplat, vstore_full
 from ._jit import kernel
 from .activations import activate_all, activate_derivative
 from .layout import KIND_IIR
+
+
+@kernel(strict=True)
+def _times(a: float, b: float) -> float:
+    """``a * b``, never regrouped with the factors of ``b``.
+
+    ``d * f'(s)`` with ``f'`` a product (``(0.5 + y)(0.5 - y)``) is a product of three;
+    under ``reassoc`` LLVM regrouped it where ``activate_derivative`` was inlined and not
+    where it was called, and whether it is inlined depends on which kernels came from
+    numba's cache: a fresh compile and a cached one gave different last bits.  This one
+    multiply is compiled strict (no fastmath flag), which LLVM keeps when it inlines it."""
+    return a * b
 
 
 # --- filter banks -------------------------------------------------------------------------
@@ -30,13 +42,20 @@ def sos_bank_step(sos, zi, x, out):
     out : (m*K,) float64, written channel-major.
     """
     nf = sos.shape[0]
-    for c in range(x.shape[0]):
-        xc = x[c]
-        for k in range(nf):
+    # Filter by filter: its coefficients stay in registers for every channel (channel by
+    # channel they were reloaded after each store, which might alias them: ~20 % slower).
+    for k in range(nf):
+        b0 = sos[k, 0]
+        b1 = sos[k, 1]
+        b2 = sos[k, 2]
+        a1 = sos[k, 4]
+        a2 = sos[k, 5]
+        for c in range(x.shape[0]):
+            xc = x[c]
             r = c * nf + k
-            y = sos[k, 0] * xc + zi[r, 0]
-            zi[r, 0] = sos[k, 1] * xc - sos[k, 4] * y + zi[r, 1]
-            zi[r, 1] = sos[k, 2] * xc - sos[k, 5] * y
+            y = b0 * xc + zi[r, 0]
+            zi[r, 0] = b1 * xc - a1 * y + zi[r, 1]
+            zi[r, 1] = b2 * xc - a2 * y
             out[r] = y
 
 
@@ -62,7 +81,7 @@ def delay_bank_step(taps, x, out):
         out[base] = x[c]
 
 
-@kernel
+@kernel(inline=True)
 def _bank_advance(kind, coef, zi, x, out):
     """One sample through a bank of either kind (``BANK_KIND``): biquads or a delay line."""
     if kind == KIND_IIR:
@@ -145,7 +164,7 @@ def output_deltas(e, act, s, y, d):
     broadcast = e.shape[0] == 1
     for k in range(d.shape[0]):
         ek = e[0] if broadcast else e[k]
-        d[k] = ek * activate_derivative(act, s[k], y[k])
+        d[k] = _times(ek, activate_derivative(act, s[k], y[k]))
 
 
 @kernel
@@ -174,7 +193,7 @@ def backprop_deltas(W_next, d_next, act, s, y, d):
         for j in range(n):
             d[j] += W_next[k, j] * dk
     for j in range(n):
-        d[j] *= activate_derivative(act, s[j], y[j])
+        d[j] = _times(d[j], activate_derivative(act, s[j], y[j]))
 
 
 @kernel
@@ -201,7 +220,7 @@ def local_deltas(W_next, e_global, act, s, y, d):
         for j in range(n):
             d[j] += W_next[k, j]
     for j in range(n):
-        d[j] *= e_global * activate_derivative(act, s[j], y[j])
+        d[j] = _times(_times(d[j], e_global), activate_derivative(act, s[j], y[j]))
 
 
 @kernel
@@ -279,7 +298,7 @@ def backprop_update(W, x, d_next, eta, act, s, y, d):
             d[j] += w * dk
             W[k, j] = w + c * x[j]
     for j in range(n):
-        d[j] *= activate_derivative(act, s[j], y[j])
+        d[j] = _times(d[j], activate_derivative(act, s[j], y[j]))
 
 
 if VECTOR:
@@ -288,20 +307,38 @@ if VECTOR:
         """``backprop_update`` for C-contiguous arrays, eight columns at a time (the network
         kernels use this one).  Each lane does the same multiply-adds in the same order as
         ``backprop_update`` (``w * d_k + acc`` and ``c * x_j + w``, one rounding each, as LLVM
-        contracts the scalar loop), so both give the same numbers (tested)."""
+        contracts the scalar loop), so both give the same numbers (tested).
+
+        Full blocks of eight columns use unmasked loads and stores; the last ``n mod 8``
+        columns run as scalars, a column at a time with its delta in a register (masked
+        stores cost more than that whole tail, see ``_intrinsics``).  The tail's
+        multiply-adds are ``sfma``, the lanes' own operation: written as ``acc += w * d_k``,
+        ``reassoc`` let LLVM regroup the sum over ``k`` or hoist ``eta x_j``, depending on
+        where the kernel was inlined -- different bits between a fresh compile and the
+        cache (found by ``tests/test_kernels_learn.py``)."""
         n_next, n = W.shape
-        for jb in range(0, n, WIDTH):
-            cnt = n - jb
-            xv = vload(x, jb, cnt)
+        jb = 0
+        while jb + WIDTH <= n:
+            xv = vload_full(x, jb)
             acc = vsplat(0.0)
             for k in range(n_next):
                 dk = d_next[k]
-                w = vload(W, k * n + jb, cnt)
+                w = vload_full(W, k * n + jb)
                 acc = vfma(w, vsplat(dk), acc)
-                vstore(W, k * n + jb, cnt, vfma(xv, vsplat(eta * dk), w))
-            vstore(d, jb, cnt, acc)
+                vstore_full(W, k * n + jb, vfma(xv, vsplat(eta * dk), w))
+            vstore_full(d, jb, acc)
+            jb += WIDTH
+        for j in range(jb, n):
+            xj = x[j]
+            acc = 0.0
+            for k in range(n_next):
+                dk = d_next[k]
+                w = W[k, j]
+                acc = sfma(w, dk, acc)
+                W[k, j] = sfma(xj, eta * dk, w)
+            d[j] = acc
         for j in range(n):
-            d[j] *= activate_derivative(act, s[j], y[j])
+            d[j] = _times(d[j], activate_derivative(act, s[j], y[j]))
 else:
     @kernel
     def backprop_update_c(W, x, d_next, eta, act, s, y, d):
@@ -342,4 +379,4 @@ def local_update(W, x, d_next, eta, e_global, act, s, y, d):
             d[j] += w
             W[k, j] = w + c * x[j]
     for j in range(n):
-        d[j] *= e_global * activate_derivative(act, s[j], y[j])
+        d[j] = _times(_times(d[j], e_global), activate_derivative(act, s[j], y[j]))
