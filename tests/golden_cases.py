@@ -106,6 +106,28 @@ def golden_any_kind() -> list[Path]:
     return sorted((Path(__file__).parent / "data").glob(f"golden-llvm{llvm_major()}-*.npz"))
 
 
+def guard_slots(learner: rtcldl.ClosedLoopLearner) -> np.ndarray:
+    """Indices in the learner's state of the divergence guard's running bounds.
+
+    ``PAR_WBOUND`` (an upper bound of max |W|) and ``PAR_STEP`` (the last step bound) of each
+    layer: sums of |x| whose order the fastmath flags leave to the compiler, so they may differ
+    in the last bit between builds with different inlining while every weight and output is
+    the same bit for bit.  They only decide whether the exact overflow check runs.
+    """
+    from rtcldl.kernels import layout as L
+
+    state, lay = learner.kernel_args
+    lay = np.asarray(lay).astype(np.int64)
+    net_off = int(lay[L.LRN_OFF_NET])
+    net = lay[int(lay[L.LRN_LOFF_NET]):int(lay[L.LRN_LOFF_NET]) + int(lay[L.LRN_LLEN_NET])]
+    slots = []
+    for l in range(int(net[L.NET_NLAYERS])):
+        rec = net[L.NET_HDR + l * L.LAYER_REC:L.NET_HDR + (l + 1) * L.LAYER_REC]
+        par = net_off + int(rec[L.LAY_OFF_PAR])
+        slots += [par + L.PAR_WBOUND, par + L.PAR_STEP]
+    return np.array(slots, dtype=np.int64)
+
+
 def record(path: Path) -> None:
     arrays = {}
     for case in CASES:
@@ -113,6 +135,7 @@ def record(path: Path) -> None:
         learner = build(case)
         arrays[f"{name}/A_P"] = drive(case, learner)
         arrays[f"{name}/state_sha256"] = np.array(digest(learner.kernel_args[0]))
+        arrays[f"{name}/state"] = learner.kernel_args[0].copy()
         arrays[f"{name}/weights_sha256"] = np.array(
             [digest(w) for w in learner.network.weights])
         if case[0] == "sim":

@@ -316,6 +316,12 @@ def _check_no_allocation(rtsys):
 def test_step_through_the_packed_buffer_equals_learner_tick_on_kernel_args(vec):
     """``ClosedLoopLearner.step`` calls ``learner_step`` on one packed buffer; ``kernel_args``
     are views into it, so both entry points see and leave the same state, bit for bit."""
+    import llvmlite.binding
+
+    # Two compiled entry points of one arithmetic: LLVM 22 orders their sums alike; LLVM 14
+    # (numba 0.60) may regroup a product across the inlining boundary (measured: 1 ulp), so
+    # there the two agree to rounding (tests/test_golden.py has the same exception).
+    exact = numba.config.DISABLE_JIT or llvmlite.binding.llvm_version_info[0] >= 22
     a, b = (make_learner(m=4, sizes=(6, 3), ef=EF_BA, bias=True) for _ in range(2))
     rng = np.random.default_rng(4)
     sb, lb = b.kernel_args
@@ -324,8 +330,11 @@ def test_step_through_the_packed_buffer_equals_learner_tick_on_kernel_args(vec):
         e = rng.normal(size=3) * 0.1 if vec else float(rng.normal() * 0.1)
         got = a.step(p, e)
         want = K.learner_tick_vec(sb, lb, p, e) if vec else K.learner_tick(sb, lb, p, e)
-        assert got == want
-    assert a.kernel_args[0].tobytes() == sb.tobytes()
+        assert got == want if exact else abs(got - want) <= 1e-13 * max(1.0, abs(want))
+    if exact:
+        assert a.kernel_args[0].tobytes() == sb.tobytes()
+    else:
+        np.testing.assert_allclose(a.kernel_args[0], sb, rtol=1e-12, atol=1e-15)
     assert a.kernel_args[1].tobytes() == lb.tobytes() and a.ticks == 200
     # the views and the buffer are one memory: a tick through kernel_args shows in step's state
     sa, la = a.kernel_args
