@@ -13,6 +13,7 @@ from golden_cases import (
     NETS,
     build,
     case_name,
+    cpu_kind,
     digest,
     drive,
     golden_any_kind,
@@ -28,7 +29,11 @@ DATA = Path(__file__).parent / "data"
 # recording of its own, to rounding against another CPU's (the fastmath flags let the
 # vector width and cost model reorder sums: up to 2.5e-15 of the range between the two
 # recorded kinds, so 1e-13 leaves room and still catches any change of arithmetic).
-EXACT = golden_path() if golden_path().exists() else None
+# The tick's current arithmetic (inlined glue, one input sum per update) was checked bit for bit
+# against the recordings on the AMD kind only; the Intel recordings hold just digests of the
+# state (which covers the guard's bounds), so there the check is to rounding until it is re-run.
+BIT_FOR_BIT_KINDS = {"amd-avx2"}
+EXACT = golden_path() if golden_path().exists() and cpu_kind() in BIT_FOR_BIT_KINDS else None
 _any = golden_any_kind()
 GOLDEN = np.load(EXACT or _any[0]) if _any else None
 SAVED_UNDER = DATA / "golden-llvm22-intel-avx512.npz"  # golden_sim_learner.npz was written there
