@@ -79,22 +79,10 @@ def make(pkg, net: str):
 
 def _golden_run(pkg, case):
     """``tests/golden_cases.py``'s build and drive of ``case``, on the package ``pkg``."""
-    from golden_cases import EF, NETS as GNETS, T
+    from golden_cases import build, drive
 
-    net, lag, prop, driver, bias, ef = case
-    m, k, tmin, tmax, layers, c, eta = GNETS[net]
-    bank = pkg.FilterBank(m, k, tmin, tmax, q=0.51)
-    nw = pkg.Network(bank.n_outputs, layers, activation="tanh", learning_rate=eta, seed=3,
-                     init="uniform_symmetric", propagation=prop, bias=bias,
-                     bias_learning_rate=eta / 2 if bias else 0.0)
-    lrn = pkg.ClosedLoopLearner(bank, nw, output_weights=c, lag=lag, error_filter=EF if ef else None)
-    rng = np.random.default_rng(11)
-    P = 0.3 * rng.normal(size=(T, m))
-    if driver == "run_vec":
-        a = lrn.run(P, 0.1 * rng.normal(size=(T, layers[-1])))
-    else:
-        E = 0.1 * rng.normal(size=T)
-        a = lrn.run(P, E) if driver == "run" else np.array([lrn.step(P[t], float(E[t])) for t in range(T)])
+    lrn = build(case, pkg)
+    a = drive(case, lrn)
     return a, np.concatenate([w.ravel() for w in lrn.network.weights]), lrn.kernel_args[0].copy()
 
 

@@ -42,15 +42,16 @@ def case_name(case) -> str:
     return f"{net}_lag{lag}_{prop}_{driver}" + ("_bias" if bias else "") + ("_ef" if ef else "")
 
 
-def build(case) -> rtcldl.ClosedLoopLearner:
+def build(case, pkg=rtcldl) -> rtcldl.ClosedLoopLearner:
+    """The learner of ``case``, from the package ``pkg`` (another copy of rtcldl in ``bench/ab_tick.py``)."""
     net, lag, prop, driver, bias, ef = case
     m, k, tmin, tmax, layers, c, eta = NETS[net]
-    bank = rtcldl.FilterBank(m, k, tmin, tmax, q=0.51)
-    nw = rtcldl.Network(bank.n_outputs, layers, activation="tanh", learning_rate=eta, seed=3,
-                        init="uniform_symmetric", propagation=prop, bias=bias,
-                        bias_learning_rate=eta / 2 if bias else 0.0)
-    return rtcldl.ClosedLoopLearner(bank, nw, output_weights=c, lag=lag,
-                                    error_filter=EF if ef else None)
+    bank = pkg.FilterBank(m, k, tmin, tmax, q=0.51)
+    nw = pkg.Network(bank.n_outputs, layers, activation="tanh", learning_rate=eta, seed=3,
+                     init="uniform_symmetric", propagation=prop, bias=bias,
+                     bias_learning_rate=eta / 2 if bias else 0.0)
+    return pkg.ClosedLoopLearner(bank, nw, output_weights=c, lag=lag,
+                                 error_filter=EF if ef else None)
 
 
 def drive(case, learner) -> np.ndarray:
