@@ -148,11 +148,12 @@ class Msg:
 class Reader:
     """Frames from a pyserial port; anything that does not decode is an assertion failure."""
 
-    def __init__(self, ser, torn_start: bool = False) -> None:
+    def __init__(self, ser, torn_start: bool | str = False) -> None:
         self.ser = ser
         self.buf = bytearray()
         # opening a port flushes its input, and a reset can cut a frame short, so the next frame
-        # may arrive torn: allow that once (the firmware's lone 0x00 before its banner ends it)
+        # may arrive torn: allow that once (the firmware's lone 0x00 before its banner ends it);
+        # True: only as the first frame; "until_banner": any time before the next HELLO
         self.torn_start = torn_start
 
     def read_all(self, wall_timeout: float = 0.3) -> list[Msg]:
@@ -177,7 +178,10 @@ class Reader:
         if not ok and self.torn_start:
             self.torn_start = False
             return None
-        self.torn_start = False
+        # after a reset, whole frames sent before it may still come first: the torn one can
+        # only come before the new banner, so the allowance lasts until then
+        if self.torn_start != "until_banner" or (ok and b[0] == HELLO):
+            self.torn_start = False
         assert ok, f"device sent an invalid frame {raw.hex()}"
         return b
 

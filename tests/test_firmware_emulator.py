@@ -290,7 +290,7 @@ def test_garbage_causes_no_reset_and_the_link_resynchronises(elf):
             assert cycle - starts[-1] <= FRAME_CYCLES + 2 * MS
         # the DTR-like reset of the harness restarts the firmware: banner, unlinked, stopped
         h.reset()
-        rd.torn_start = True    # a heartbeat cut short by the reset: the host drops it (CRC)
+        rd.torn_start = "until_banner"   # a heartbeat cut short by the reset: dropped (CRC)
         msgs = rd.read_until(lambda m: m.type == HELLO)   # whole heartbeats may come first
         assert msgs[-1].seq == 0 and all(m.type == SENSORS for m in msgs[:-1])
         ser.write(motor(10, 50, 50))
