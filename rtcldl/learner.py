@@ -44,18 +44,12 @@ def _exact_step():
     """``learner_step`` for exactly ``(C float64 vector, C float64 vector, float)``: any other
     argument raises ``TypeError`` from numba's dispatcher instead of being converted (see
     ``kernels._jit.exact``).  Built on first use; with numba's cache that is a load."""
-    if not hasattr(_step, "py_func"):  # NUMBA_DISABLE_JIT=1: every input takes the checked path
-        return _no_exact_step
     from numba import types
 
     from .kernels._jit import exact
 
     vec = types.Array(types.float64, 1, "C")
     return exact(_step, types.float64(vec, vec, types.float64))
-
-
-def _no_exact_step(packed, x, error):
-    raise TypeError("no compiled kernels")
 
 
 def error_filter_sos(error_filter: Any) -> np.ndarray:

@@ -70,11 +70,16 @@ def kernel(fn=None, *, inline: bool = False, strict: bool = False):
     # error_model="numpy": x/0 gives inf/NaN instead of raising.  Python's model
     # puts a zero test before every division, and that branch alone kept the
     # tanh loop from vectorising (measured 7 ns -> see _intrinsics.tanh_).
-    opts = dict(cache=True, fastmath=False if strict else set(FASTMATH), error_model="numpy",
-                inline="always" if inline else "never")
+    opts = _options(inline, strict)
     if fn is None:
         return lambda f: njit(**opts)(f)
     return njit(**opts)(fn)
+
+
+def _options(inline: bool = False, strict: bool = False) -> dict:
+    """numba's options for every rtcldl kernel (``kernel`` and ``exact``)."""
+    return dict(cache=True, fastmath=False if strict else set(FASTMATH), error_model="numpy",
+                inline="always" if inline else "never")
 
 
 def exact(dispatcher, signature):
@@ -85,11 +90,13 @@ def exact(dispatcher, signature):
     For the one per-tick call from Python (``ClosedLoopLearner.step``): numba's own type
     check of the arguments is cheaper than checking their flags in Python (measured), and
     a caller catches the ``TypeError`` to take its converting path.  Same flags, same
-    cache as ``kernel``.  With ``NUMBA_DISABLE_JIT=1`` the plain function is returned.
+    cache as ``kernel``.  With ``NUMBA_DISABLE_JIT=1`` there is no compiled kernel to type the
+    arguments, so every call raises that ``TypeError`` and the caller's converting path runs.
     """
-    fn = getattr(dispatcher, "py_func", dispatcher)
-    if not hasattr(dispatcher, "py_func"):
-        return fn
-    opts = dict(cache=True, fastmath=set(FASTMATH), error_model="numpy", inline="never")
-    return njit(signature, **opts)(fn)
+    if not hasattr(dispatcher, "py_func"):  # NUMBA_DISABLE_JIT=1: a plain function
+        return _no_exact
+    return njit(signature, **_options())(dispatcher.py_func)
 
+
+def _no_exact(*args):
+    raise TypeError("no compiled kernel (NUMBA_DISABLE_JIT=1): take the converting path")
