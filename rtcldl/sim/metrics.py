@@ -57,13 +57,17 @@ def rms(error: "np.typing.ArrayLike") -> float:
     return float(np.sqrt(np.mean(e * e))) if e.size else float("nan")
 
 
-def tail_rms(error: "np.typing.ArrayLike", fraction: float = 0.5) -> float:
-    """RMS of the last ``fraction`` of ``error`` (the last half by default; NaN if empty)."""
+def _tail(error: "np.typing.ArrayLike", fraction: float) -> np.ndarray:
+    """The last ``fraction`` of ``error`` (rounded up to whole samples)."""
     e = _as_1d("error", error)
     if not (isinstance(fraction, (int, float)) and 0 < fraction <= 1):
         raise ValueError(f"fraction must be a number in (0, 1], got {fraction!r}")
-    n = e.size
-    return rms(e[n - int(math.ceil(fraction * n)):]) if n else float("nan")
+    return e[e.size - int(math.ceil(fraction * e.size)):]
+
+
+def tail_rms(error: "np.typing.ArrayLike", fraction: float = 0.5) -> float:
+    """RMS of the last ``fraction`` of ``error`` (the last half by default; NaN if empty)."""
+    return rms(_tail(error, fraction))
 
 
 def band_shares(error: "np.typing.ArrayLike", edges: tuple[float, ...] = BANDS,
@@ -74,13 +78,10 @@ def band_shares(error: "np.typing.ArrayLike", edges: tuple[float, ...] = BANDS,
     The one-sided power spectrum is weighted so that the shares of bands covering
     ``0 .. 0.5`` sum to 1 (Parseval); a zero or empty trace gives NaNs.
     """
-    e = _as_1d("error", error)
-    if not (isinstance(fraction, (int, float)) and 0 < fraction <= 1):
-        raise ValueError(f"fraction must be a number in (0, 1], got {fraction!r}")
+    e = _tail(error, fraction)
     ed = np.asarray(edges, dtype=np.float64)
     if ed.ndim != 1 or ed.size < 2 or np.any(np.diff(ed) <= 0) or ed[0] < 0 or ed[-1] > 0.5:
         raise ValueError(f"edges must rise strictly within [0, 0.5], got {edges!r}")
-    e = e[e.size - int(math.ceil(fraction * e.size)):]
     n = e.size
     power = np.abs(np.fft.rfft(e)) ** 2
     w = np.full(power.size, 2.0)  # every bin but DC (and Nyquist, n even) stands for two
