@@ -8,7 +8,7 @@ import math
 from rtcldl.sim.records import Study, TrialRecord, select
 
 __all__ = ["TAIL_VS_REFLEX", "TAIL_VS_PID", "FROZEN_VS_REFLEX", "SUCCESS_FLOOR", "fmt",
-           "main_trials", "pid_vs_learn"]
+           "main_trials", "pid_vs_learn", "ratio_over"]
 
 TAIL_VS_REFLEX = 0.25  # the issue's targets
 TAIL_VS_PID = 0.6
@@ -30,15 +30,15 @@ def main_trials(study: Study, shape: str, mode: str, **kw) -> list[TrialRecord]:
     return select(study.records, exp="tracks", shape=shape, mode=mode, **kw)
 
 
+def ratio_over(r: TrialRecord, p: TrialRecord) -> float:
+    """``r``'s tail RMS over ``p``'s on the same world (inf if ``r`` failed; 0 if only ``p``
+    did): every "over the PID" ratio of the study."""
+    return math.inf if r.failed else 0.0 if p.failed else r.tail_rms / p.tail_rms
+
+
 def pid_vs_learn(study: Study, shape: str) -> list[float]:
-    """Per world of ``shape``: learning's tail RMS over the best PID's (inf if learning
-    failed; 0 if only the PID failed)."""
+    """Per world of ``shape``: learning's tail RMS over the best PID's (:func:`ratio_over`)."""
     pid = {r.world_key: r for r in main_trials(study, shape, "pid")}
-    out = []
-    for r in main_trials(study, shape, "learn"):
-        p = pid.get(r.world_key)
-        if p is None:
-            continue
-        out.append(math.inf if r.failed else 0.0 if p.failed else r.tail_rms / p.tail_rms)
-    return out
+    return [ratio_over(r, pid[r.world_key]) for r in main_trials(study, shape, "learn")
+            if r.world_key in pid]
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from typing import Optional
 
-from rtcldl.sim.claim_common import FROZEN_VS_REFLEX, fmt
+from rtcldl.sim.claim_common import FROZEN_VS_REFLEX, fmt, ratio_over
 from rtcldl.sim.records import PID_ARM, ClaimResult, Study, TrialRecord, quantiles, select
 
 __all__ = ["ARM_LABELS", "arm_label", "transfer_arms", "frozen_trials", "transfer_pid",
@@ -54,9 +54,7 @@ def pid_ratio(study: Study, record: TrialRecord) -> float:
     """A frozen trial's tail RMS over the PID alone's on its world (inf if the frozen trial
     failed, 0 if only the PID did, NaN without a PID trial)."""
     p = transfer_pid(study, record)
-    if p is None:
-        return math.nan
-    return math.inf if record.failed else 0.0 if p.failed else record.tail_rms / p.tail_rms
+    return math.nan if p is None else ratio_over(record, p)
 
 
 def _random_rule(study: Study, arm: Optional[str], key: str) -> ClaimResult:

@@ -9,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from rtcldl.sim.claim_common import TAIL_VS_PID, main_trials, pid_vs_learn
+from rtcldl.sim.claim_common import TAIL_VS_PID, main_trials, pid_vs_learn, ratio_over
 from rtcldl.sim.claims_transfer import frozen_trials, pid_ratio, transfer_arms, transfer_pid
-from rtcldl.sim.records import MAIN_ETA, Study, quantiles, select
+from rtcldl.sim.records import MAIN_ETA, Study, TrialRecord, quantiles, select
 
 __all__ = ["summarise"]
 
@@ -72,13 +72,12 @@ def summarise(study: Study) -> dict[str, Any]:
     arms += [(f"default init, gradient of E^2 through the loop response ({g})",
               select(study.records, exp="gradient", loop_response=g, shape=main))
              for g in getattr(study.plan, "gradient_arms", ())]
+    pid = {r.world_key: r for r in main_trials(study, main, "pid")}
     for label, ts in arms:
         wd = [r.wd_final for r in ts if r.wd_final is not None and not r.failed]
-        pid = {r.world_key: r for r in main_trials(study, main, "pid")}
         out["inits"][label] = {
             "tail_ratio": quantiles(r.tail_ratio for r in ts),
-            "tail_ratio_pid": quantiles(math.inf if r.failed else r.tail_rms / pid[r.world_key].tail_rms
-                                        for r in ts if r.world_key in pid),
+            "tail_ratio_pid": _over_pid(ts, pid),
             "n_success": sum(r.success_step is not None for r in ts), "n": len(ts), "lost": _lost(ts),
             "wd_final": np.median(np.array(wd), axis=0).tolist() if wd else []}
     for g in getattr(study.plan, "gradient_arms", ()):
@@ -89,9 +88,13 @@ def summarise(study: Study) -> dict[str, Any]:
                 "n": len(ts), "lost": _lost(ts),
                 "tail_rms": quantiles(math.inf if r.failed else r.tail_rms for r in ts),
                 "tail_ratio": quantiles(r.tail_ratio for r in ts),
-                "tail_ratio_pid": quantiles(math.inf if r.failed else r.tail_rms / pid[r.world_key].tail_rms
-                                            for r in ts if r.world_key in pid)}
+                "tail_ratio_pid": _over_pid(ts, pid)}
     return out
+
+
+def _over_pid(ts: list[TrialRecord], pid: dict) -> dict:
+    """Quantiles of each trial's tail RMS over the PID's on its world (:func:`ratio_over`)."""
+    return quantiles(ratio_over(r, pid[r.world_key]) for r in ts if r.world_key in pid)
 
 
 def _transfer(study: Study) -> dict[str, Any]:
