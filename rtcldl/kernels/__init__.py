@@ -35,14 +35,13 @@ from .activations import activate, activate_derivative
 from .filterbank import bank_output, bank_run, bank_step
 from .learner import (
     learner_check,
-    learner_parts,
     learner_run,
     learner_status,
     learner_tick,
     learner_tick_vec,
     sos_filter_step,
 )
-from .netapi import layer_views, network_forward, network_learn, network_output, network_run
+from .netapi import layer_views, learner_parts, network_forward, network_learn, network_output, network_run
 from .network import network_apply, network_propagate
 from .primitives import (
     backprop_deltas,

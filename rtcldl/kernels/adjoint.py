@@ -28,8 +28,7 @@ from ._intrinsics import isfinite, view1d, view2d
 from ._jit import kernel
 from .filterbank import bank_check, bank_output, bank_step
 from .layout import ERR_OUTPUT_NONFINITE, OK
-from .learner import learner_parts
-from .netapi import network_forward, network_learn, network_output
+from .netapi import learner_parts, network_forward, network_learn, network_output
 
 ADJ_K = 0
 ADJ_P = 1

@@ -58,8 +58,8 @@ tick -- each name does what it says:
   ``activate_derivative``), calling nothing but ``tanh_``.
 
 Off the tick: ``filterbank.py`` (the FilterBank object's kernels),
-``netapi.py`` (the Network object's checked entry points and the owned views it
-hands to Python), ``adjoint.py`` (the gradient-following tick).
+``netapi.py`` (the Network object's checked entry points and the owned views
+handed to Python, a learner's ``learner_parts`` among them), ``adjoint.py`` (the gradient-following tick).
 
 A new kernel goes beside its peers: arithmetic on arrays in ``primitives.py``, a
 walk over the layers in ``network.py``, a step of the tick here, an entry
@@ -79,16 +79,8 @@ from .layout import (
     ERR_E_SHAPE,
     ERR_OUTPUT_NONFINITE,
     LRN_LAG,
-    LRN_LEN_BANK,
-    LRN_LEN_NET,
-    LRN_LLEN_BANK,
-    LRN_LLEN_NET,
-    LRN_LOFF_BANK,
-    LRN_LOFF_NET,
     LRN_NOUT,
     LRN_NSEC,
-    LRN_OFF_BANK,
-    LRN_OFF_NET,
     LS_ERROR_SLOT,
     LS_LEARNING,
     LS_STATUS,
@@ -135,31 +127,6 @@ def sos_filter_step(sos, z, x: float, commit: bool) -> float:
             z[k, 0] = z0
         x = y
     return x
-
-
-@kernel
-def learner_parts(state, layout):
-    """The bank's and the network's own arrays inside a learner's.
-
-    Parameters
-    ----------
-    state : (size,) float64
-        The learner's state (``ClosedLoopLearner.kernel_args[0]``).
-    layout : (n,) int64
-        The learner's layout (``ClosedLoopLearner.kernel_args[1]``).
-
-    Returns
-    -------
-    bank_state : (bank_size,) float64
-    bank_layout : (7,) int64
-    net_state : (net_size,) float64
-    net_layout : (n_net,) int64
-        Views (safe to keep) for the ``bank_*`` and ``network_*`` kernels.
-    """
-    ob, lb = layout[LRN_OFF_BANK], layout[LRN_LOFF_BANK]
-    on, ln = layout[LRN_OFF_NET], layout[LRN_LOFF_NET]
-    return (state[ob:ob + layout[LRN_LEN_BANK]], layout[lb:lb + layout[LRN_LLEN_BANK]],
-            state[on:on + layout[LRN_LEN_NET]], layout[ln:ln + layout[LRN_LLEN_NET]])
 
 
 @kernel

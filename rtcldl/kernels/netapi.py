@@ -2,9 +2,10 @@
 
 ``network_forward``, ``network_learn`` and ``network_run`` validate their
 inputs (nothing is written on a refusal) and then run the walks of
-``network.py``.  ``layer_views``, ``layer_input``, ``network_output`` and
-``network_error`` return ordinary slices, which own a reference to the state
-and are safe to keep (the borrowed twins in ``layout.py`` are not).
+``network.py``.  ``layer_views``, ``layer_input``, ``network_output``,
+``network_error`` and ``learner_parts`` (a learner's bank and network inside its
+state) return ordinary slices, which own a reference to the state and are safe
+to keep (the borrowed twins in ``layout.py`` are not).
 """
 from __future__ import annotations
 
@@ -22,6 +23,14 @@ from .layout import (
     LAY_OFF_S,
     LAY_OFF_W,
     LAY_OFF_Y,
+    LRN_LEN_BANK,
+    LRN_LEN_NET,
+    LRN_LLEN_BANK,
+    LRN_LLEN_NET,
+    LRN_LOFF_BANK,
+    LRN_LOFF_NET,
+    LRN_OFF_BANK,
+    LRN_OFF_NET,
     NET_NIN,
     NET_NLAYERS,
     NET_NOUT,
@@ -223,3 +232,28 @@ def network_run(state, layout, U, E, Y) -> int:
             return t
         Y[t, :] = _network_output(state, layout)
     return U.shape[0]
+
+
+@kernel
+def learner_parts(state, layout):
+    """The bank's and the network's own arrays inside a learner's.
+
+    Parameters
+    ----------
+    state : (size,) float64
+        The learner's state (``ClosedLoopLearner.kernel_args[0]``).
+    layout : (n,) int64
+        The learner's layout (``ClosedLoopLearner.kernel_args[1]``).
+
+    Returns
+    -------
+    bank_state : (bank_size,) float64
+    bank_layout : (7,) int64
+    net_state : (net_size,) float64
+    net_layout : (n_net,) int64
+        Views (safe to keep) for the ``bank_*`` and ``network_*`` kernels.
+    """
+    ob, lb = layout[LRN_OFF_BANK], layout[LRN_LOFF_BANK]
+    on, ln = layout[LRN_OFF_NET], layout[LRN_LOFF_NET]
+    return (state[ob:ob + layout[LRN_LEN_BANK]], layout[lb:lb + layout[LRN_LLEN_BANK]],
+            state[on:on + layout[LRN_LEN_NET]], layout[ln:ln + layout[LRN_LLEN_NET]])
