@@ -205,7 +205,10 @@ def test_sigterm_sends_stop_flushes_log_saves_checkpoint_exits_0(tmp_path, sig):
 
 def test_kill_9_leaves_a_readable_log_and_an_intact_checkpoint(tmp_path):
     proc, path, ckpt = _spawn(tmp_path)
-    time.sleep(0.3)  # let it run past a few flushes and checkpoints
+    # let it run past a few more flushes (a condition, not a fixed wait): killed mid-run
+    n0, deadline = len(TL.read_log(path).records), time.monotonic() + 60
+    while len(TL.read_log(path).records) < n0 + 30 and time.monotonic() < deadline:
+        time.sleep(0.02)
     proc.kill()
     proc.communicate(timeout=60)
     got = TL.read_log(path)  # a torn tail is skipped, never fatal
