@@ -97,9 +97,9 @@ def llvm_major() -> int:
     return llvmlite.binding.llvm_version_info[0]
 
 
-def golden_path(kind: str | None = None) -> Path:
-    """The recording for this toolchain and ``kind`` of CPU (default: this machine's)."""
-    return Path(__file__).parent / "data" / f"golden-llvm{llvm_major()}-{kind or cpu_kind()}.npz"
+def golden_path() -> Path:
+    """The recording for this toolchain and this machine's kind of CPU."""
+    return Path(__file__).parent / "data" / f"golden-llvm{llvm_major()}-{cpu_kind()}.npz"
 
 
 def golden_any_kind() -> list[Path]:
