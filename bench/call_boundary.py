@@ -2,7 +2,7 @@
 
 Times, per tick and interleaved, on both paper nets: the step kernel called from an njit loop
 (the kernel's own cost, no boundary), the batch kernel, the same kernel called from a Python
-loop, an empty kernel with the same three arguments, and ``ClosedLoopLearner.step``.
+loop through numba's dispatcher and through its compiled entry point, an empty kernel with the same three arguments, and ``ClosedLoopLearner.step``.
 CPU clock, medians.  ``python bench/call_boundary.py [--ticks N] [--repeats R]``.
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.nets import NETS, make, signals  # noqa: E402
-from rtcldl.learner import _exact_step, _step  # noqa: E402
+from rtcldl.learner import _entry_step, _step  # noqa: E402
 
 
 @numba.njit
@@ -42,7 +42,7 @@ def measure(spec, ticks: int, repeats: int) -> dict[str, float]:
     E = np.ascontiguousarray(E, dtype=np.float64)
     rows, errs, out = list(P), [float(e) for e in E], np.empty(ticks)
     lrn = {k: make(spec) for k in ("njit", "batch", "kernel", "step")}
-    exact = _exact_step()
+    entry = _entry_step()
 
     def from_python(f, packed):
         def run():
@@ -59,7 +59,9 @@ def measure(spec, ticks: int, repeats: int) -> dict[str, float]:
         "step kernel from an njit loop (no boundary)":
             lambda: _njit_loop(lrn["njit"]._packed, P, E, out),
         "batch kernel (learner.run)": lambda: lrn["batch"].run(P, E),
-        "step kernel from a Python loop": from_python(exact, lrn["kernel"]._packed),
+        "step kernel from a Python loop (numba's dispatcher)": from_python(_step, lrn["kernel"]._packed),
+        "step kernel's entry point from a Python loop (no dispatcher)":
+            from_python(entry, lrn["kernel"]._packed),
         "empty kernel, same 3 arguments, from a Python loop": from_python(_empty, lrn["kernel"]._packed),
         "ClosedLoopLearner.step": step_loop,
     }

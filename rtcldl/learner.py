@@ -40,16 +40,17 @@ _step_vec = _k.learner_step_vec
 
 
 @functools.lru_cache(maxsize=None)
-def _exact_step():
-    """``learner_step`` for exactly ``(C float64 vector, C float64 vector, float)``: any other
-    argument raises ``TypeError`` from numba's dispatcher instead of being converted (see
-    ``kernels._jit.exact``).  Built on first use; with numba's cache that is a load."""
+def _entry_step():
+    """``learner_step``'s compiled entry point for exactly ``(C float64 vector, float64
+    vector of any stride, float)``, called without numba's dispatcher, so its caller checks
+    the types (see ``kernels._jit.entry``).  Built on first use; with numba's cache that is
+    a load."""
     from numba import types
 
-    from .kernels._jit import exact
+    from .kernels._jit import entry
 
-    vec = types.Array(types.float64, 1, "C")
-    return exact(_step, types.float64(vec, vec, types.float64))
+    return entry(_step, types.float64(types.Array(types.float64, 1, "C"),
+                                      types.Array(types.float64, 1, "A"), types.float64))
 
 
 def error_filter_sos(error_filter: Any) -> np.ndarray:
@@ -179,7 +180,7 @@ class ClosedLoopLearner:
 
         self._state, self._layout, self._packed = state, layout, packed
         # the fast step (a numba cache load, ~0.3 s, once per process); the adjoint mode has its own
-        self._exact = _exact_step() if loop_response is None else None
+        self._entry = _entry_step() if loop_response is None else None
         self._c, self._ef_state, self._scalars = views["c"], views["ef_state"], views["scalars"]
         self._sos = sos
         self._lag = lag
@@ -215,15 +216,13 @@ class ClosedLoopLearner:
         DivergenceError
             The update would make a weight non-finite; it was not applied.
         """
-        # Fast path: a float (also numpy.float64) and whatever numba's dispatcher types as a
-        # C-contiguous float64 vector run the kernel; numba refuses anything else with a
-        # TypeError (try costs nothing until it raises), and that input is converted and
-        # checked by _step_other.  The kernel validates the values.
-        if isinstance(error, float):
-            try:
-                a = self._exact(self._packed, predictors, error)
-            except TypeError:
-                return self._step_other(predictors, error)
+        # Fast path: a float (also numpy.float64) and a float64 vector (any stride) go straight
+        # to the compiled kernel, past numba's dispatcher; these three tests are the whole type
+        # check, so they must stay (the entry point does not check dtype or dimensions).
+        # Anything else is converted and checked by _step_other.  The kernel checks the values.
+        if (isinstance(error, float) and predictors.__class__ is _ndarray
+                and predictors.ndim == 1 and predictors.dtype is F64):
+            a = self._entry(self._packed, predictors, error)
             if a - a != 0.0:  # NaN (refused or diverged) or inf; cheaper than isfinite
                 self._raise_tick(predictors, error)
             return a

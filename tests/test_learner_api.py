@@ -89,6 +89,21 @@ def test_step_accepts_numbers_lists_and_arrays():
         assert make(seed=1).step(p, 0.1) == ref
 
 
+def test_inputs_that_the_unchecked_entry_point_would_misread_take_the_checked_path():
+    """``step`` hands a float64 vector straight to the compiled entry point, which checks
+    neither dtype nor dimensions: an int64 vector (same element size), a big-endian one, a
+    subclass and a 2-D array must all be converted or refused, never read as raw bytes."""
+    ref = make(seed=1).step(np.array([1.0, 2.0, 3.0]), 0.1)
+    for p in (np.array([1, 2, 3], dtype=np.int64), np.array([1.0, 2.0, 3.0], dtype=">f8"),
+              np.array([1.0, 2.0, 3.0]).view(type("Sub", (np.ndarray,), {})),
+              np.array([3.0, 2.0, 1.0])[::-1]):
+        assert make(seed=1).step(p, 0.1) == ref, p.dtype
+    for p in (np.ones((1, 3)), np.ones((3, 3)), np.float64(1.0)):
+        with pytest.raises(ValueError, match="predictors"):
+            make(seed=1).step(p, 0.1)
+    assert make(seed=1).step(np.array([1.0, 2.0, 3.0]), np.float64(0.1)) == ref
+
+
 def test_output_weights_and_action():
     c = np.array([1.0, 3.0, 5.0])
     lrn = make(c=c, lag=1)
@@ -237,6 +252,8 @@ BAD_STEP = [
     (np.ones(2), 0.1, ValueError, "predictors"),
     (np.ones(4), 0.1, ValueError, "predictors"),
     (np.ones((3, 1)), 0.1, ValueError, "predictors"),
+    (np.ones((1, 3)), 0.1, ValueError, "predictors"),
+    (np.ones((1, 1, 3)), 0.1, ValueError, "predictors"),
     (np.ones(0), 0.1, ValueError, "predictors"),
     (np.array([1.0, np.nan, 0.0]), 0.1, ValueError, "predictors"),
     (np.array([1.0, 0.0, np.inf]), 0.1, ValueError, "predictors"),

@@ -100,3 +100,23 @@ def exact(dispatcher, signature):
 
 def _no_exact(*args):
     raise TypeError("no compiled kernel (NUMBA_DISABLE_JIT=1): take the converting path")
+
+
+def entry(dispatcher, signature):
+    """The compiled entry point of ``dispatcher``'s kernel for exactly ``signature``, to call
+    *without* numba's dispatcher; the caller must have checked every argument's type.
+
+    numba's dispatcher resolves the argument types on every call: ~0.18 us of a call
+    from Python with three arguments, against ~0.06 us for the compiled wrapper alone
+    (measured, ``bench/call_boundary.py``).  The wrapper converts each argument to the type
+    in ``signature`` and checks little: an array's element size, not its dtype or number
+    of dimensions (a 2-D array handed to a 1-D parameter overruns the wrapper's stack).
+    So this is for one call site that has checked its arguments in Python
+    (``ClosedLoopLearner.step``).  Falls back to the exact dispatcher if numba's compile
+    result has no ``entry_point``, and to the plain function under ``NUMBA_DISABLE_JIT=1``.
+    """
+    if not hasattr(dispatcher, "py_func"):  # NUMBA_DISABLE_JIT=1: a plain function
+        return dispatcher
+    disp = exact(dispatcher, signature)
+    cres = disp.overloads.get(disp.signatures[0])
+    return getattr(cres, "entry_point", None) or disp
