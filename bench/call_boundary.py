@@ -2,7 +2,8 @@
 
 Times, per tick and interleaved, on both paper nets: the step kernel called from an njit loop
 (the kernel's own cost, no boundary), the batch kernel, the same kernel called from a Python
-loop through numba's dispatcher and through its compiled entry point, an empty kernel with the same three arguments, and ``ClosedLoopLearner.step``.
+loop through numba's dispatcher and through its compiled entry point, an empty kernel with the
+same three arguments, and ``ClosedLoopLearner.step``.
 CPU clock, medians.  ``python bench/call_boundary.py [--ticks N] [--repeats R]``.
 """
 from __future__ import annotations
