@@ -220,7 +220,7 @@ class ClosedLoopLearner:
         # to the compiled kernel, past numba's dispatcher; these three tests are the whole type
         # check, so they must stay (the entry point does not check dtype or dimensions).
         # Anything else is converted and checked by _step_other.  The kernel checks the values.
-        if (isinstance(error, float) and predictors.__class__ is _ndarray
+        if ((error.__class__ is float or isinstance(error, float)) and predictors.__class__ is _ndarray
                 and predictors.ndim == 1 and predictors.dtype is F64):
             a = self._entry(self._packed, predictors, error)
             if a - a != 0.0:  # NaN (refused or diverged) or inf; cheaper than isfinite

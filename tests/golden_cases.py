@@ -142,8 +142,9 @@ def record(path: Path) -> None:
         if case[0] == "sim":
             for l, w in enumerate(learner.network.weights):
                 arrays[f"{name}/W{l}"] = w
-        if case == CASES[0]:
-            learner.save(path.parent / "golden_sim_learner.npz")
+        saved = path.parent / "golden_sim_learner.npz"
+        if case == CASES[0] and not saved.exists():  # a fixture of the old code: never rewritten
+            learner.save(saved)
     np.savez_compressed(path, **arrays)
 
 

@@ -1,6 +1,13 @@
-"""Golden outputs: both paper nets reproduce, bit for bit, what the code before the layout
-refactor recorded on this toolchain and kind of CPU (``tests/golden_cases.py``), to rounding on
-a CPU kind with no recording, and a learner saved then still loads and continues."""
+"""Golden outputs: both paper nets reproduce, bit for bit, what was recorded on this toolchain and
+kind of CPU (``tests/golden_cases.py``), to rounding on a CPU kind with no recording, and a
+learner saved by the code before the layout refactor still loads and continues.
+
+Which code made each recording: the Intel AVX-512 ones, the code before the layout refactor; the
+AMD Zen 3 ones, the code of 2026-12-19 after two changes of arithmetic (layer 0's weight update
+fused into the next forward pass, which reorders that layer's sum, and tanh's polynomial by
+Estrin's scheme).  Before they were re-recorded, the new outputs were checked against every
+older recording to rounding: within 2.2e-15 of the range on both nets and both LLVM versions
+(``test_every_recording_of_a_toolchain_agrees_to_rounding`` keeps that check)."""
 from __future__ import annotations
 
 from pathlib import Path

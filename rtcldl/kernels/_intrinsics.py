@@ -45,7 +45,8 @@ last ``n mod 8`` columns) were tried and removed: on this machine's AMD Zen 3 an
 tanh.  A libm call per neuron is ~8 ns and keeps LLVM from vectorising a
 layer's activation loop.  ``tanh_(x)`` uses ``tanh|x| = -m / (2 + m)``,
 ``m = expm1(-2|x|)``, with ``expm1`` by Cody-Waite reduction ``y = k ln2 + r``,
-a degree-13 Taylor polynomial for ``expm1(r)`` (truncation < 1e-17 relative)
+a degree-13 Taylor polynomial for ``expm1(r)`` (truncation < 1e-17 relative; its inner
+degree-11 part by Estrin's scheme, for latency)
 and ``expm1(y) = 2^k expm1(r) + (2^k - 1)``; within a few ulp of
 ``numpy.tanh`` (tested), exact at 0 and +-1, odd, NaN-propagating.
 """
@@ -339,18 +340,22 @@ def tanh_(x: float) -> float:
     y = -44.0 if y < -44.0 else y       # tanh is exactly +-1 beyond; keeps 2^k normal; keeps NaN
     kf = np.floor(y * _INV_LN2 + 0.5)   # a float: NaN stays NaN
     r = (y - kf * _LN2_HI) - kf * _LN2_LO
-    p = 1.0 / 6227020800.0
-    p = p * r + 1.0 / 479001600.0
-    p = p * r + 1.0 / 39916800.0
-    p = p * r + 1.0 / 3628800.0
-    p = p * r + 1.0 / 362880.0
-    p = p * r + 1.0 / 40320.0
-    p = p * r + 1.0 / 5040.0
-    p = p * r + 1.0 / 720.0
-    p = p * r + 1.0 / 120.0
-    p = p * r + 1.0 / 24.0
-    p = p * r + 1.0 / 6.0
-    p = p * r + 0.5
+    # p(r) = sum_i r^i / (i + 2)!, i = 0..11, by Estrin's scheme: pairs, then r^2, r^4, r^8
+    # (a chain of 4 multiply-adds after r^8 instead of Horner's 11: a layer's last few
+    # neurons and a one-neuron output layer are latency-bound)
+    r2 = r * r
+    r4 = r2 * r2
+    r8 = r4 * r4
+    q0 = 0.5 + r * (1.0 / 6.0)
+    q1 = 1.0 / 24.0 + r * (1.0 / 120.0)
+    q2 = 1.0 / 720.0 + r * (1.0 / 5040.0)
+    q3 = 1.0 / 40320.0 + r * (1.0 / 362880.0)
+    q4 = 1.0 / 3628800.0 + r * (1.0 / 39916800.0)
+    q5 = 1.0 / 479001600.0 + r * (1.0 / 6227020800.0)
+    s0 = q0 + r2 * q1
+    s1 = q2 + r2 * q3
+    s2 = q4 + r2 * q5
+    p = (s0 + r4 * s1) + r8 * s2
     em_r = (p * r) * r + r              # expm1(r)
     two_k = pow2(kf)
     m = two_k * em_r + (two_k - 1.0)    # expm1(y)

@@ -95,7 +95,7 @@ from .layout import (
     _network_output,
     _packed_learner,
 )
-from .network import _forward, network_learn_stored
+from .network import DEFERRED0, _forward, _learn_stored
 from .primitives import _bank_advance
 
 
@@ -169,9 +169,10 @@ def _set_status(state, layout, st):
 
 
 @kernel(inline=True)
-def _learn(state, layout, net_state, net_layout, e) -> int:
+def _learn(state, layout, net_state, net_layout, e, defer0) -> int:
     """Error filter (if any), then back-propagation and update; filter state is
-    committed only when the update succeeds."""
+    committed only when the update succeeds.  ``defer0``: as ``_learn_stored`` (the status
+    ``DEFERRED0`` is a success)."""
     n_out = layout[LRN_NOUT]
     nsec = layout[LRN_NSEC]
     c, ef_coef, ef_state, scalars = _learner_arrays(state, layout)
@@ -189,13 +190,15 @@ def _learn(state, layout, net_state, net_layout, e) -> int:
             slot[k] = slot[0]
     learning = scalars[LS_LEARNING] != 0.0
     if learning and _net_arrays(net_state, net_layout)[0][NS_HAS_FORWARD] != 0.0:
-        st = network_learn_stored(net_state, net_layout)
-        if st != OK:
+        st = _learn_stored(net_state, net_layout, defer0)
+        if st != OK and st != DEFERRED0:
             return st
+    else:
+        st = OK
     if nsec > 0:
         for k in range(n_e):
             sos_filter_step(ef_coef, view2d(ef_state, 2 * nsec * k, nsec, 2), e[k], True)
-    return OK
+    return st
 
 
 @kernel
@@ -236,20 +239,24 @@ def _tick(state, layout, x, e) -> float:
     bank_state, bank_layout, net_state, net_layout = _learner_parts(state, layout)
     c, ef_coef, ef_state, scalars = _learner_arrays(state, layout)
     lag1 = layout[LRN_LAG] == 1
+    pending0 = False
     if lag1:
-        st = _learn(state, layout, net_state, net_layout, e)
-        if st != OK:
+        # layer 0's weight update is left to the forward pass, which reads W^0 anyway
+        st = _learn(state, layout, net_state, net_layout, e, True)
+        if st == DEFERRED0:
+            pending0 = True
+        elif st != OK:
             return _set_status(state, layout, st)
     coef, zi, u = _bank_arrays(bank_state, bank_layout)
     _bank_advance(bank_layout[BANK_KIND], coef, zi, x, u)
-    if _forward(net_state, net_layout, u) != OK:
+    if _forward(net_state, net_layout, u, pending0) != OK:
         return _set_status(state, layout, ERR_OUTPUT_NONFINITE)
     y = _network_output(net_state, net_layout)
     a = 0.0
     for k in range(c.shape[0]):
         a += c[k] * y[k]
     if not lag1:
-        st = _learn(state, layout, net_state, net_layout, e)
+        st = _learn(state, layout, net_state, net_layout, e, False)
         if st != OK:
             return _set_status(state, layout, st)
     scalars[LS_TICKS] += 1.0

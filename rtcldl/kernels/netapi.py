@@ -166,7 +166,7 @@ def network_forward(state, layout, u) -> int:
     st = _input_status(u, layout[NET_NIN])
     if st != OK:
         return st
-    return _forward(state, layout, u)
+    return _forward(state, layout, u, False)
 
 
 @kernel

@@ -65,6 +65,7 @@ from .primitives import (
     bias_update,
     dense_forward,
     dense_update,
+    dense_update_forward,
     local_deltas,
     local_update,
     output_deltas,
@@ -72,16 +73,29 @@ from .primitives import (
 
 # Updates whose worst case stays below this cannot overflow a float64 weight.
 _SAFE = 1e300
+# _learn_stored's "done, but layer 0's weight update is left to _forward" (not a layout status:
+# it never leaves a tick).
+DEFERRED0 = -1
 
 
 # --- forward -------------------------------------------------------------------------------
 @kernel(inline=True)
-def _forward(state, layout, u) -> int:
-    """``network_forward`` without the input check (``u`` has the right length)."""
+def _forward(state, layout, u, pending0) -> int:
+    """``network_forward`` without the input check (``u`` has the right length).
+
+    ``pending0``: layer 0's update was deferred (``_learn_stored(..., True)``); apply it
+    here, in the same pass over ``W^0`` as the forward pass."""
     scalars, inp, err = _net_arrays(state, layout)
+    first = 0
+    if pending0:
+        rec = _layer_record(layout, 0)
+        W, b, s, y, d, par = _layer_arrays(state, layout, 0)
+        dense_update_forward(W, inp, d, par[PAR_ETA], b, rec[LAY_BIAS] != 0, par[PAR_GAIN],
+                             rec[LAY_ACT], u, s, y)
+        first = 1
     for i in range(u.shape[0]):
         inp[i] = u[i]
-    for l in range(layout[NET_NLAYERS]):
+    for l in range(first, layout[NET_NLAYERS]):
         rec = _layer_record(layout, l)
         W, b, s, y, d, par = _layer_arrays(state, layout, l)
         dense_forward(W, b, rec[LAY_BIAS] != 0, par[PAR_GAIN], rec[LAY_ACT],
@@ -138,7 +152,7 @@ def _fused_bounds_ok(state, layout, e_global) -> bool:
 
 
 @kernel(inline=True)
-def _fused_step(state, layout, e_global):
+def _fused_step(state, layout, e_global, defer0):
     n_layers = layout[NET_NLAYERS]
     backprop = layout[NET_PROP] == PROP_BACKPROP
     for l in range(n_layers - 1, -1, -1):
@@ -154,7 +168,7 @@ def _fused_step(state, layout, e_global):
                 backprop_update_c(W, x, d, par[PAR_ETA], act, s_, y_, d_)
             else:
                 local_update(W, x, d, par[PAR_ETA], e_global, act, s_, y_, d_)
-        else:
+        elif not defer0:
             dense_update(W, x, d, par[PAR_ETA])
         if _layer_record(layout, l)[LAY_BIAS] != 0 and par[PAR_ETA_B] != 0.0:
             bias_update(b, d, par[PAR_ETA_B])
@@ -169,12 +183,20 @@ def network_learn_stored(state, layout) -> int:
     Returns ``OK``, ``ERR_NO_FORWARD``, ``ERR_E_NONFINITE`` (nothing written)
     or ``ERR_DIVERGED + l`` (deltas written, weights unchanged).
     """
+    return _learn_stored(state, layout, False)
+
+
+@kernel(inline=True)
+def _learn_stored(state, layout, defer0) -> int:
+    """``network_learn_stored``; with ``defer0`` it may leave layer 0's weight update (not its
+    bias's) to the next forward pass, and says so by returning ``DEFERRED0`` instead of ``OK``:
+    the tick's next step is ``_forward(..., pending0=True)``, which reads ``W^0`` anyway."""
     st, e_global = _output_deltas(state, layout)
     if st != OK:
         return st
     if _fused_bounds_ok(state, layout, e_global):
-        _fused_step(state, layout, e_global)
-        return OK
+        _fused_step(state, layout, e_global, defer0)
+        return DEFERRED0 if defer0 else OK
     _hidden_deltas(state, layout, e_global)
     return network_apply(state, layout)
 

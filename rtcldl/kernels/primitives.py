@@ -147,6 +147,74 @@ def dense_forward(W, b, use_bias, gain, act, x, s, y):
 
 
 @kernel
+def dense_update_forward(W, x_old, d, eta, b, use_bias, gain, act, x, s, y):
+    """``dense_update(W, x_old, d, eta)`` then ``dense_forward(W, b, ..., x, s, y)`` in one
+    pass over ``W``: each weight is updated, stored and multiplied while in a register.
+
+    The weights come out as ``dense_update``'s, bit for bit; ``s`` is the same sum of the
+    same products, rounded as ``dense_forward`` rounds (in the order LLVM vectorises the
+    loop).  The tick uses it for layer 0, whose update has no deltas below to wait for.
+
+    Parameters
+    ----------
+    W : (n, m) float64
+        Weights, updated in place.
+    x_old : (m,) float64
+        The input of the last forward pass (the update's).
+    d : (n,) float64
+        The deltas.
+    eta : float
+        Learning rate.
+    b, use_bias, gain, act, x, s, y
+        As ``dense_forward``, ``x`` being the new input.
+    """
+    n, m = W.shape
+    j = 0
+    while j + 4 <= n:
+        c0 = eta * d[j]
+        c1 = eta * d[j + 1]
+        c2 = eta * d[j + 2]
+        c3 = eta * d[j + 3]
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        a3 = 0.0
+        for i in range(m):
+            xo = x_old[i]
+            xi = x[i]
+            w0 = W[j, i] + c0 * xo
+            w1 = W[j + 1, i] + c1 * xo
+            w2 = W[j + 2, i] + c2 * xo
+            w3 = W[j + 3, i] + c3 * xo
+            W[j, i] = w0
+            W[j + 1, i] = w1
+            W[j + 2, i] = w2
+            W[j + 3, i] = w3
+            a0 += w0 * xi
+            a1 += w1 * xi
+            a2 += w2 * xi
+            a3 += w3 * xi
+        s[j] = gain * a0
+        s[j + 1] = gain * a1
+        s[j + 2] = gain * a2
+        s[j + 3] = gain * a3
+        j += 4
+    while j < n:
+        c = eta * d[j]
+        acc = 0.0
+        for i in range(m):
+            w = W[j, i] + c * x_old[i]
+            W[j, i] = w
+            acc += w * x[i]
+        s[j] = gain * acc
+        j += 1
+    if use_bias:
+        for k in range(n):
+            s[k] += b[k]
+    activate_all(act, s, y)
+
+
+@kernel
 def output_deltas(e, act, s, y, d):
     """Output layer: ``d_k = e_k * f'(s_k)``.
 
@@ -311,7 +379,9 @@ if VECTOR:
 
         Full blocks of eight columns use unmasked loads and stores; the last ``n mod 8``
         columns run as scalars, a column at a time with its delta in a register (masked
-        stores cost more than that whole tail, see ``_intrinsics``).  The tail's
+        stores cost more than that whole tail, see ``_intrinsics``; so did a block of eight
+        overlapping the previous one, blended so as to store the overlap unchanged: 89 ns
+        against 66 ns on 11 x 11, the overlap's loads waiting on the previous stores).  The tail's
         multiply-adds are ``sfma``, the lanes' own operation: written as ``acc += w * d_k``,
         ``reassoc`` let LLVM regroup the sum over ``k`` or hoist ``eta x_j``, depending on
         where the kernel was inlined -- different bits between a fresh compile and the
