@@ -1,7 +1,8 @@
 """The reading path of one tick stays short: ``ClosedLoopLearner.step`` reaches the arithmetic
 through at most four files, plus the leaves a reader takes on their contract: the fenced
-``layout.py``, ``_intrinsics.py``, ``_jit.py`` and the activations (``activations.py``: ``f``
-and ``f'``, calling nothing but the fenced ``tanh_``).
+``layout.py``, ``_intrinsics.py``, ``_jit.py``, the activations (``activations.py``: ``f``
+and ``f'``, calling nothing but the fenced ``tanh_``) and the biquad recursions
+(``biquads.py``: scipy's ``sosfilt`` recursion, tested against it, calling nothing).
 
 The call graph is walked from the source: every name a function calls is looked up in that
 function's own globals, so the walk follows what actually runs (including the variant that
@@ -17,7 +18,7 @@ import inspect
 import textwrap
 from pathlib import Path
 
-FENCED = {"layout.py", "_intrinsics.py", "_jit.py", "activations.py"}
+FENCED = {"layout.py", "_intrinsics.py", "_jit.py", "activations.py", "biquads.py"}
 
 
 def _target(obj):

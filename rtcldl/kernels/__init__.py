@@ -32,6 +32,7 @@ from pathlib import Path as _Path
 from . import _cachestamp, layout
 from ._jit import FASTMATH, INTRINSICS, kernel
 from .activations import activate, activate_derivative
+from .biquads import delay_bank_step, sos_bank_step, sos_filter_step
 from .filterbank import bank_output, bank_run, bank_step
 from .learner import (
     learner_check,
@@ -39,7 +40,6 @@ from .learner import (
     learner_status,
     learner_tick,
     learner_tick_vec,
-    sos_filter_step,
 )
 from .netapi import layer_views, learner_parts, network_forward, network_learn, network_output, network_run
 from .network import network_apply, network_propagate
@@ -47,13 +47,11 @@ from .primitives import (
     backprop_deltas,
     backprop_update,
     bias_update,
-    delay_bank_step,
     dense_forward,
     dense_update,
     local_deltas,
     local_update,
     output_deltas,
-    sos_bank_step,
 )
 
 try:

@@ -8,8 +8,8 @@ learner's tick calls those directly.  Outputs are channel-major:
 from __future__ import annotations
 
 from ._jit import kernel
+from .biquads import _bank_advance
 from .layout import BANK_KIND, BANK_NCH, BANK_NF, BANK_OFF_OUT, OK, _bank_arrays, _input_status
-from .primitives import _bank_advance
 
 
 @kernel

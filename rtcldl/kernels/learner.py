@@ -15,21 +15,23 @@ Reading path of one tick (``lag=1``, scalar error): four files
 ----------------------------------------------------------------
 ::
 
-    rtcldl/learner.py     ClosedLoopLearner.step        (exact-type dispatch, then:)
+    rtcldl/learner.py     ClosedLoopLearner.step        (type check, the compiled entry point:)
     kernels/learner.py    learner_step(packed, x, E)    (the state and layout views of one buffer)
       (this file)           learner_tick(state, layout, x, E)   (refuses non-finite E / bad x)
                               _tick
                                 _learn                   (error filter: sos_filter_step, peek;
                                                           learn; commit)
-    kernels/network.py            network_learn_stored   (back-propagation + update)
+    kernels/network.py            _learn_stored          (back-propagation + update)
                                     _output_deltas    -> output_deltas
                                     _fused_bounds_ok     (can any layer overflow?  no: fused)
                                     _fused_step, per layer, top down
-                                                      -> backprop_update_c, dense_update
+                                                      -> backprop_update_c; layer 0's update
+                                                         is left to the forward pass
                                     [else: _hidden_deltas, network_apply: the plain order
                                      with exact divergence checks]
-    kernels/primitives.py       _bank_advance         -> sos_bank_step
-                                _forward (network.py) -> dense_forward -> activate_all
+    kernels/primitives.py       _bank_advance (biquads.py) -> sos_bank_step
+                                _forward (network.py) -> dense_update_forward (layer 0),
+                                                         dense_forward -> activate_all
                                 A_P = c . y             (this file)
 
 The steps of a tick above the arithmetic (``_tick``, ``_learn``, ``_checked_tick``, the
@@ -38,9 +40,8 @@ walkers ``_forward``, ``network_learn_stored`` and ``_bank_advance``) are inline
 every call in reference-count calls (no-ops on borrowed views, but calls), ~0.25 us of the
 simulation net's 0.75 us batch tick (measured; the loop kernels below stay calls).
 
-``primitives.py`` holds the arithmetic (one bank sample, one dense layer);
-``network.py`` walks the layers; this file sequences a tick and
-holds the error filter's biquad cascade.  ``python tests/test_reading_path.py``
+``primitives.py`` holds the arithmetic of one dense layer; ``network.py`` walks the layers;
+this file sequences a tick.  ``python tests/test_reading_path.py``
 lists every function one ``step`` reaches (every branch), file by file.
 Beneath them lies the fenced layer, which a reader need not open to follow the
 tick -- each name does what it says:
@@ -55,13 +56,16 @@ tick -- each name does what it says:
   scalar twin (``RTCLDL_SIMD=0``) and tested directly (``tests/test_intrinsics.py``);
 * ``_jit.py`` -- the one decorator (``kernel``) and fastmath set;
 * ``activations.py`` -- ``f`` and ``f'`` of a value or a layer (``activate_all``,
-  ``activate_derivative``), calling nothing but ``tanh_``.
+  ``activate_derivative``), calling nothing but ``tanh_``;
+* ``biquads.py`` -- scipy's ``sosfilt`` recursion: one sample through a filter bank
+  (``sos_bank_step``, or its delay line) and through the error filter (``sos_filter_step``).
 
 Off the tick: ``filterbank.py`` (the FilterBank object's kernels),
 ``netapi.py`` (the Network object's checked entry points and the owned views
 handed to Python, a learner's ``learner_parts`` among them), ``adjoint.py`` (the gradient-following tick).
 
-A new kernel goes beside its peers: arithmetic on arrays in ``primitives.py``, a
+A new kernel goes beside its peers: arithmetic on arrays in ``primitives.py`` (a recursion
+of the filters in ``biquads.py``), a
 walk over the layers in ``network.py``, a step of the tick here, an entry
 point for an object's Python methods in ``filterbank.py``/``netapi.py``; it
 reads the state only through the accessors and is decorated with ``kernel``.
@@ -72,6 +76,7 @@ import math
 
 from ._intrinsics import all_finite, isfinite, view1d, view2d
 from ._jit import kernel
+from .biquads import _bank_advance, sos_filter_step
 from .layout import (
     BANK_KIND,
     BANK_NCH,
@@ -96,37 +101,6 @@ from .layout import (
     _packed_learner,
 )
 from .network import DEFERRED0, _forward, _learn_stored
-from .primitives import _bank_advance
-
-
-@kernel
-def sos_filter_step(sos, z, x: float, commit: bool) -> float:
-    """One sample through a cascade of biquads (scipy's ``sosfilt`` recursion).
-
-    Parameters
-    ----------
-    sos : (n_sections, 6) float64
-        Sections ``[b0, b1, b2, 1, a1, a2]``.
-    z : (n_sections, 2) float64
-        Transposed direct-form II state; written only if ``commit``.
-    x : float
-        Input sample.
-    commit : bool
-        Keep the step (False lets a caller look at the output first).
-
-    Returns
-    -------
-    float
-        The output sample.
-    """
-    for k in range(sos.shape[0]):
-        y = sos[k, 0] * x + z[k, 0]
-        if commit:
-            z0 = sos[k, 1] * x - sos[k, 4] * y + z[k, 1]
-            z[k, 1] = sos[k, 2] * x - sos[k, 5] * y
-            z[k, 0] = z0
-        x = y
-    return x
 
 
 @kernel

@@ -1,20 +1,17 @@
 """The arithmetic: primitives on plain arrays (arrays in, arrays out).
 
-What a tick computes -- one sample through a filter bank, one dense layer's
-forward pass, deltas and weight update (the activations ``f``, ``f'`` are the
-leaf ``activations.py``) -- on the arrays that
-the accessors (``layout.py``) cut out of the state; the walks over the layers
-are in ``network.py``, the sequence of a tick (and the error filter's
-``sos_filter_step``) in ``learner.py``.  Public, so that a user's ``@njit``
-code can assemble other topologies.  A bank's output is channel-major:
-``out[c*K + k]`` is channel ``c`` through filter ``k``.
+What a tick computes of one dense layer -- its forward pass, deltas and weight update, and
+the fused kernels that do two of those in one pass over ``W`` -- on the arrays that the
+accessors (``layout.py``) cut out of the state.  The leaves below: the activations ``f``, ``f'``
+(``activations.py``) and the biquad recursions of the filter bank and the error filter
+(``biquads.py``).  The walks over the layers are in ``network.py``, the sequence of a tick in
+``learner.py``.  Public, so that a user's ``@njit`` code can assemble other topologies.
 """
 from __future__ import annotations
 
 from ._intrinsics import VECTOR, WIDTH, sfma, vfma, vload_full, vsplat, vstore_full
 from ._jit import kernel
 from .activations import activate_all, activate_derivative
-from .layout import KIND_IIR
 
 
 @kernel(strict=True)
@@ -27,67 +24,6 @@ def _times(a: float, b: float) -> float:
     numba's cache: a fresh compile and a cached one gave different last bits.  This one
     multiply is compiled strict (no fastmath flag), which LLVM keeps when it inlines it."""
     return a * b
-
-
-# --- filter banks -------------------------------------------------------------------------
-@kernel
-def sos_bank_step(sos, zi, x, out):
-    """Advance K parallel biquads on every channel by one sample.
-
-    Parameters
-    ----------
-    sos : (K, 6) float64, rows ``[b0, b1, b2, 1, a1, a2]`` (scipy layout, a0 = 1).
-    zi : (m*K, 2) float64, transposed direct-form II state, updated in place.
-    x : (m,) float64 input sample per channel.
-    out : (m*K,) float64, written channel-major.
-    """
-    nf = sos.shape[0]
-    # Filter by filter: its coefficients stay in registers for every channel (channel by
-    # channel they were reloaded after each store, which might alias them: ~20 % slower).
-    for k in range(nf):
-        b0 = sos[k, 0]
-        b1 = sos[k, 1]
-        b2 = sos[k, 2]
-        a1 = sos[k, 4]
-        a2 = sos[k, 5]
-        for c in range(x.shape[0]):
-            xc = x[c]
-            r = c * nf + k
-            y = b0 * xc + zi[r, 0]
-            zi[r, 0] = b1 * xc - a1 * y + zi[r, 1]
-            zi[r, 1] = b2 * xc - a2 * y
-            out[r] = y
-
-
-@kernel
-def delay_bank_step(taps, x, out):
-    """Shift a K-tap delay line per channel; ``out[c*K + k] = x_c[t - k]``.
-
-    Parameters
-    ----------
-    taps : (m*K,) float64
-        The delay line itself (the previous ``out``).
-    x : (m,) float64
-        Input sample per channel.
-    out : (m*K,) float64
-        Written channel-major; may be the same array as ``taps``.
-    """
-    m = x.shape[0]
-    nf = taps.shape[0] // m
-    for c in range(m):
-        base = c * nf
-        for k in range(nf - 1, 0, -1):
-            out[base + k] = taps[base + k - 1]
-        out[base] = x[c]
-
-
-@kernel(inline=True)
-def _bank_advance(kind, coef, zi, x, out):
-    """One sample through a bank of either kind (``BANK_KIND``): biquads or a delay line."""
-    if kind == KIND_IIR:
-        sos_bank_step(coef, zi, x, out)
-    else:
-        delay_bank_step(out, x, out)
 
 
 # --- one dense layer ---------------------------------------------------------------------
