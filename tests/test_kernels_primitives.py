@@ -105,6 +105,30 @@ def test_dense_forward(n, m, name, use_bias):
     assert np.max(np.abs(y - y0)) <= 1e-12
 
 
+@pytest.mark.parametrize("n,m", [(1, 1), (3, 7), (5, 11), (12, 40), (11, 240)])
+@pytest.mark.parametrize("name", ["tanh", "linear"])
+@pytest.mark.parametrize("use_bias", [False, True])
+def test_dense_update_forward_is_the_update_then_the_forward_pass(n, m, name, use_bias):
+    """Layer 0's fused kernel: the weights of ``dense_update`` bit for bit, and the forward
+    pass of the updated weights to the dot products' rounding."""
+    from rtcldl.kernels.primitives import dense_update_forward
+
+    rng = np.random.default_rng(n * 7 + m)
+    W, b, x = _rand_layer(rng, n, m)
+    x_old, d = rng.normal(size=m), rng.normal(size=n)
+    code = K.ACTIVATIONS[name]
+    W1 = W.copy()
+    s, y = np.full(n, np.nan), np.full(n, np.nan)
+    dense_update_forward(W1, x_old, d, 0.03, b, use_bias, 0.37, code, x, s, y)
+    W2 = W.copy()
+    K.dense_update(W2, x_old, d, 0.03)
+    assert W1.tobytes() == W2.tobytes()
+    s0, y0 = naive_dense_forward(W2, b, use_bias, 0.37, name, x)
+    scale = 0.37 * (np.abs(W2) @ np.abs(x)) + (np.abs(b) if use_bias else 0)
+    assert np.all(np.abs(s - s0) <= 1e-13 * scale + 1e-300)
+    assert np.max(np.abs(y - y0)) <= 1e-12
+
+
 @pytest.mark.parametrize("name", ACT_NAMES)
 @pytest.mark.parametrize("n_e", [1, 4])
 def test_output_deltas(name, n_e):

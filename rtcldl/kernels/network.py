@@ -10,6 +10,10 @@ output deltas (``_output_deltas``) and then takes one of two paths:
 * plain (``_hidden_deltas`` then ``network_apply``): every delta first, then
   every update, each layer's update checked before any is applied.
 
+In a learner's tick (``lag=1``) the fused path leaves layer 0's weight update to the forward
+pass that follows (``_learn_stored(..., defer0=True)``, then ``_forward(..., pending0=True)``):
+the forward pass reads ``W^0`` anyway, so the update costs no pass of its own.
+
 Every entry point returns an integer status (``layout.OK``, ``ERR_*``): input
 problems are found before anything is written, and an update that would make a
 weight non-finite is found before it is applied.
