@@ -32,6 +32,7 @@ from numba import njit
 
 from rtcldl import kernels as K
 from rtcldl.kernels import layout as L
+from rtcldl.kernels.primitives import dense_update_forward
 
 JIT = not numba.config.DISABLE_JIT
 
@@ -111,8 +112,6 @@ def test_dense_forward(n, m, name, use_bias):
 def test_dense_update_forward_is_the_update_then_the_forward_pass(n, m, name, use_bias):
     """Layer 0's fused kernel: the weights of ``dense_update`` bit for bit, and the forward
     pass of the updated weights to the dot products' rounding."""
-    from rtcldl.kernels.primitives import dense_update_forward
-
     rng = np.random.default_rng(n * 7 + m)
     W, b, x = _rand_layer(rng, n, m)
     x_old, d = rng.normal(size=m), rng.normal(size=n)
