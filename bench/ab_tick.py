@@ -9,7 +9,7 @@ name (``rtcldl_ab_<variant>``), and imported with ``RTCLDL_SIMD`` set for that
 variant, so all variants run side by side in this interpreter and take turns
 within each repeat (a slow spell of this shared machine hits them alike).
 Variants: ``all`` (the default build), ``none`` (``RTCLDL_SIMD=0``) and one
-per intrinsic left out (``-vector``, ``-pow2``, ``-views``); ``--old`` adds a
+per intrinsic left out (``-vector``, ``-pow2``, ``-views``, ``-unbox``); ``--old`` adds a
 copy of another checkout's package.  Reported: the median per-tick time of
 ``ClosedLoopLearner.step`` and of the batch kernel, for both paper nets, and
 each variant's ratio to ``all`` (> 1: slower without it, i.e. the intrinsic pays).
@@ -47,8 +47,8 @@ NETS = {
     "simulation": (8, 5, 3, 10, [12, 6, 1], [1.0]),
     "robot": (48, 5, 5, 10, [11] * 11 + [3], [1.0, 3.0, 5.0]),
 }
-VARIANTS = {"all": "1", "none": "0", "-vector": "pow2,views", "-pow2": "vector,views",
-            "-views": "vector,pow2"}
+VARIANTS = {"all": "1", "none": "0", "-vector": "pow2,views,unbox", "-pow2": "vector,views,unbox",
+            "-views": "vector,pow2,unbox", "-unbox": "vector,pow2,views"}
 
 
 def load(name: str, src: Path, simd: str | None, tmp: Path):

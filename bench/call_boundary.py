@@ -2,8 +2,10 @@
 
 Times, per tick and interleaved, on both paper nets: the step kernel called from an njit loop
 (the kernel's own cost, no boundary), the batch kernel, the same kernel called from a Python
-loop through numba's dispatcher and through its compiled entry point, an empty kernel with the
-same three arguments, and ``ClosedLoopLearner.step``.
+loop through numba's dispatcher, through its compiled entry point with numba's own unboxing
+(behind the Python type tests it needs), and through the entry point that ``step`` calls
+(borrowed arguments, checked in the wrapper: ``kernels/_unbox``), an empty kernel with the same
+three arguments, and ``ClosedLoopLearner.step``.
 CPU clock, medians.  ``python bench/call_boundary.py [--ticks N] [--repeats R]``.
 """
 from __future__ import annotations
@@ -18,6 +20,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.nets import NETS, make, signals  # noqa: E402
+from rtcldl._checks import F64  # noqa: E402
+from rtcldl.kernels._jit import entry as _entry  # noqa: E402
 from rtcldl.learner import _entry_step, _step  # noqa: E402
 
 
@@ -44,6 +48,18 @@ def measure(spec, ticks: int, repeats: int) -> dict[str, float]:
     rows, errs, out = list(P), [float(e) for e in E], np.empty(ticks)
     lrn = {k: make(spec) for k in ("njit", "batch", "kernel", "step")}
     entry = _entry_step()
+    plain = _entry(_step, numba.types.float64(numba.types.Array(numba.types.float64, 1, "C"),
+                                              numba.types.Array(numba.types.float64, 1, "A"),
+                                              numba.types.float64))
+
+    def plain_checked(packed):
+        nd = np.ndarray
+
+        def run():
+            for x, e in zip(rows, errs):
+                if e.__class__ is float and x.__class__ is nd and x.ndim == 1 and x.dtype is F64:
+                    plain(packed, x, e)
+        return run
 
     def from_python(f, packed):
         def run():
@@ -61,7 +77,10 @@ def measure(spec, ticks: int, repeats: int) -> dict[str, float]:
             lambda: _njit_loop(lrn["njit"]._packed, P, E, out),
         "batch kernel (learner.run)": lambda: lrn["batch"].run(P, E),
         "step kernel from a Python loop (numba's dispatcher)": from_python(_step, lrn["kernel"]._packed),
-        "step kernel's entry point from a Python loop (no dispatcher)":
+        "step kernel's entry point, numba's unboxing, from a Python loop (no dispatcher)":
+            from_python(plain, lrn["kernel"]._packed),
+        "the same behind the four Python type tests it needs": plain_checked(lrn["kernel"]._packed),
+        "step kernel's entry point with borrowed, checked arguments (what step calls)":
             from_python(entry, lrn["kernel"]._packed),
         "empty kernel, same 3 arguments, from a Python loop": from_python(_empty, lrn["kernel"]._packed),
         "ClosedLoopLearner.step": step_loop,

@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
-INSTALL = "pip install torch (bench-only; the CPU-only build is enough and much smaller)"
+INSTALL = ("pip install torch --index-url https://download.pytorch.org/whl/cpu (bench-only; "
+           "the CPU-only build, much smaller than PyPI's default with CUDA)")
 
 
 def available() -> str | None:

@@ -41,15 +41,24 @@ _step_vec = _k.learner_step_vec
 
 @functools.lru_cache(maxsize=None)
 def _entry_step():
-    """``learner_step``'s compiled entry point for exactly ``(C float64 vector, float64
-    vector of any stride, float)``, called without numba's dispatcher, so its caller checks
-    the types (see ``kernels._jit.entry``).  Built on first use; with numba's cache that is
-    a load."""
+    """What ``step`` calls with ``(packed buffer, x, float)``: a callable that raises
+    ``TypeError`` unless ``x`` is a 1-D float64 vector (any stride). Built on first use;
+    with numba's cache that is a load.
+
+    With the ``unbox`` intrinsics (``kernels._unbox``): the compiled entry point of
+    ``learner_step_borrowed``, past numba's dispatcher (``kernels._jit.entry``), whose wrapper
+    checks ``x`` and unboxes both arrays without a MemInfo; the caller must check that ``x``
+    is an ``ndarray``. Without them: ``learner_step`` compiled for exactly the plain types
+    (``kernels._jit.exact``), whose dispatcher does the type check."""
     from numba import types
 
-    from .kernels._jit import entry
+    from .kernels import _unbox
+    from .kernels._jit import entry, exact
 
-    return entry(_step, types.float64(types.Array(types.float64, 1, "C"),
+    if _unbox.UNBOX:
+        return entry(_k.learner_step_borrowed,
+                     types.float64(_unbox.BORROWED_C, _unbox.CHECKED_A, types.float64))
+    return exact(_step, types.float64(types.Array(types.float64, 1, "C"),
                                       types.Array(types.float64, 1, "A"), types.float64))
 
 
@@ -216,13 +225,15 @@ class ClosedLoopLearner:
         DivergenceError
             The update would make a weight non-finite; it was not applied.
         """
-        # Fast path: a float (also numpy.float64) and a float64 vector (any stride) go straight
-        # to the compiled kernel, past numba's dispatcher; these three tests are the whole type
-        # check, so they must stay (the entry point does not check dtype or dimensions).
+        # Fast path: a float (also numpy.float64) and an ndarray go straight to the compiled
+        # kernel (_entry_step), which refuses with TypeError an x that is not a 1-D float64
+        # vector; these two tests must stay (the entry point reads x as an ndarray struct).
         # Anything else is converted and checked by _step_other.  The kernel checks the values.
-        if ((error.__class__ is float or isinstance(error, float)) and predictors.__class__ is _ndarray
-                and predictors.ndim == 1 and predictors.dtype is F64):
-            a = self._entry(self._packed, predictors, error)
+        if (error.__class__ is float or isinstance(error, float)) and predictors.__class__ is _ndarray:
+            try:
+                a = self._entry(self._packed, predictors, error)
+            except TypeError:  # another dtype or number of dimensions: nothing has run
+                return self._step_other(predictors, error)
             if a - a != 0.0:  # NaN (refused or diverged) or inf; cheaper than isfinite
                 self._raise_tick(predictors, error)
             return a

@@ -119,3 +119,18 @@ def test_main_writes_json_and_plots(tmp_path, capsys):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(SystemExit):
         bench_run.main(["--smoke", "--only", "nonsense"])
+
+
+def test_width_ab_pads_every_layer_to_four_and_times_both_nets(capsys):
+    from bench import width_ab
+
+    nets = width_ab.specs()
+    assert nets[11] == NETS["robot"]
+    assert all(n % 4 == 0 for n in nets[12].layers) and nets[12].n_inputs % 4 == 0
+    assert len(nets[12].layers) == len(nets[11].layers)
+    w11, w12 = (sum(o * i for o, i in nets[w].weights) for w in (11, 12))
+    assert w12 / w11 == pytest.approx(4368 / 3883)
+    assert width_ab.main(["--ticks", "20", "--repeats", "1"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert [line.split()[-1] for line in out[:2]] == ["us/tick", "us/tick"]
+    assert positive(float(out[-1].split()[-1]))

@@ -214,7 +214,8 @@ def test_pow2_is_exact_over_the_normal_range():
 
 # --- the switch ----------------------------------------------------------------------
 @pytest.mark.parametrize("value,want", [
-    (None, {"vector", "pow2", "views"}), ("1", {"vector", "pow2", "views"}), ("0", set()),
+    (None, {"vector", "pow2", "views", "unbox"}), ("1", {"vector", "pow2", "views", "unbox"}),
+    ("0", set()),
     ("views, pow2", {"views", "pow2"}), ("vector", {"vector"})])
 def test_switch_parsing(value, want):
     assert _jit._intrinsics(value) == want

@@ -1,6 +1,6 @@
 """The reading path of one tick stays short: ``ClosedLoopLearner.step`` reaches the arithmetic
 through at most four files, plus the leaves a reader takes on their contract: the fenced
-``layout.py``, ``_intrinsics.py``, ``_jit.py``, the activations (``activations.py``: ``f``
+``layout.py``, ``_intrinsics.py``, ``_unbox.py``, ``_jit.py``, the activations (``activations.py``: ``f``
 and ``f'``, calling nothing but the fenced ``tanh_``) and the biquad recursions
 (``biquads.py``: scipy's ``sosfilt`` recursion, tested against it, calling nothing).
 
@@ -18,7 +18,7 @@ import inspect
 import textwrap
 from pathlib import Path
 
-FENCED = {"layout.py", "_intrinsics.py", "_jit.py", "activations.py", "biquads.py"}
+FENCED = {"layout.py", "_intrinsics.py", "_unbox.py", "_jit.py", "activations.py", "biquads.py"}
 
 
 def _target(obj):
@@ -67,7 +67,7 @@ def tick_path():
     step = rtcldl.ClosedLoopLearner.step
     seen[step] = (Path(inspect.getsourcefile(step)).resolve().relative_to(
         Path(rtcldl.__file__).parent.parent).as_posix(), step.__qualname__)
-    walk(kernels.internal.learner_step, seen)
+    walk(kernels.internal.learner_step_borrowed, seen)
     return sorted(seen.values())
 
 
@@ -80,8 +80,8 @@ def test_one_tick_reads_through_at_most_four_files():
 
 def test_the_walk_sees_the_arithmetic_and_the_fenced_leaves():
     names = {n for _, n in tick_path()}
-    assert {"learner_step", "learner_tick", "dense_forward", "sos_bank_step", "backprop_update_c", "tanh_",
-            "view1d"} <= names
+    assert {"learner_step_borrowed", "plain", "learner_tick", "dense_forward", "sos_bank_step",
+            "backprop_update_c", "tanh_", "view1d"} <= names
 
 
 if __name__ == "__main__":

@@ -95,6 +95,7 @@ from .internal import (  # noqa: E402, F401
     layer_input,
     learner_clear_status,
     learner_step,
+    learner_step_borrowed,
     learner_step_vec,
     network_error,
     network_learn_stored,

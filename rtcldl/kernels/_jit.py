@@ -8,8 +8,10 @@ with ordered-compare tests (``_intrinsics.isfinite``) that those two flags would
 ``INTRINSICS`` is the set of hand-written LLVM intrinsics in use, read once
 from the environment variable ``RTCLDL_SIMD`` when ``rtcldl`` is imported:
 
-* unset or ``1``: all of them (all in ``_intrinsics``) -- ``vector`` (eight-lane
-  loads/stores/fma), ``pow2`` (for the libm-free tanh) and ``views`` (borrowed views);
+* unset or ``1``: all of them -- ``vector`` (eight-lane loads/stores/fma), ``pow2`` (for
+  the libm-free tanh) and ``views`` (borrowed views), all in ``_intrinsics``, and ``unbox``
+  (``_unbox``: the step's array arguments unboxed as borrowed views, checked in the compiled
+  wrapper);
 * ``0``: none; every vector path runs its scalar twin, ``pow2`` is
   ``math.ldexp`` and the views are ordinary slices.  The results are the same
   bit for bit (tested); only the speed differs.  This is the way out if a
@@ -27,7 +29,7 @@ from numba import njit
 
 FASTMATH: frozenset[str] = frozenset({"nsz", "arcp", "contract", "afn", "reassoc"})
 
-_ALL_INTRINSICS = ("vector", "pow2", "views")
+_ALL_INTRINSICS = ("vector", "pow2", "views", "unbox")
 
 
 def _intrinsics(value: str | None) -> frozenset[str]:

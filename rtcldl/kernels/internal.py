@@ -6,10 +6,11 @@ change between releases; user code should use the public tier
 """
 from ._jit import INTRINSICS
 from .filterbank import bank_check
-from .learner import learner_clear_status, learner_step, learner_step_vec
+from .learner import learner_clear_status, learner_step, learner_step_borrowed, learner_step_vec
 from .netapi import layer_input, network_error
 from .network import network_learn_stored
 from .primitives import backprop_update_c
 
 __all__ = ["INTRINSICS", "backprop_update_c", "bank_check", "network_learn_stored",
-           "learner_clear_status", "learner_step", "learner_step_vec", "layer_input", "network_error"]
+           "learner_clear_status", "learner_step", "learner_step_borrowed", "learner_step_vec",
+           "layer_input", "network_error"]

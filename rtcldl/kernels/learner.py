@@ -16,7 +16,8 @@ Reading path of one tick (``lag=1``, scalar error): four files
 ::
 
     rtcldl/learner.py     ClosedLoopLearner.step        (type check, the compiled entry point:)
-    kernels/learner.py    learner_step(packed, x, E)    (the state and layout views of one buffer)
+    kernels/learner.py    learner_step_borrowed(packed, x, E)   (its wrapper checks x; the state
+                                                 and layout views of one buffer)
       (this file)           learner_tick(state, layout, x, E)   (refuses non-finite E / bad x)
                               _tick
                                 _learn                   (error filter: sos_filter_step, peek;
@@ -54,6 +55,9 @@ tick -- each name does what it says:
   borrowed views (``view1d``/``view2d``/``view1d_i64``), the eight-lane vectors
   of ``backprop_update_c``, ``pow2`` and the libm-free ``tanh_``: each with a
   scalar twin (``RTCLDL_SIMD=0``) and tested directly (``tests/test_intrinsics.py``);
+* ``_unbox.py`` -- the step's borrowed argument types (``BORROWED_C``, ``CHECKED_A``: arrays
+  unboxed without a MemInfo, ``x`` checked in the wrapper) and ``plain``, which turns them
+  into the ordinary array types (``tests/test_unbox.py``);
 * ``_jit.py`` -- the one decorator (``kernel``) and fastmath set;
 * ``activations.py`` -- ``f`` and ``f'`` of a value or a layer (``activate_all``,
   ``activate_derivative``), calling nothing but ``tanh_``;
@@ -76,6 +80,7 @@ import math
 
 from ._intrinsics import all_finite, isfinite, view1d, view2d
 from ._jit import kernel
+from ._unbox import plain
 from .biquads import _bank_advance, sos_filter_step
 from .layout import (
     BANK_KIND,
@@ -279,6 +284,16 @@ def learner_step(packed, x, error: float) -> float:
     """
     state, layout = _packed_learner(packed)
     return learner_tick(state, layout, x, error)
+
+
+@kernel
+def learner_step_borrowed(packed, x, error: float) -> float:
+    """``learner_step`` for the borrowed argument types of ``_unbox`` (``BORROWED_C``,
+    ``CHECKED_A``): what ``ClosedLoopLearner.step`` calls, through its compiled entry point.
+    Its wrapper unboxes both arrays without a MemInfo and refuses an ``x`` that is not a 1-D
+    float64 vector; ``plain`` makes the rest the ordinary ``learner_step``."""
+    state, layout = _packed_learner(plain(packed))
+    return learner_tick(state, layout, plain(x), error)
 
 
 @kernel
