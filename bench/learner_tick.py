@@ -18,9 +18,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from naive import naive_learner_from  # noqa: E402  (the tests' plain-NumPy twin)
 
 WHAT = {
-    "step": "`ClosedLoopLearner.step` from Python: a type test, then the kernel's compiled entry "
-            "point (past numba's dispatcher) into the fused tick (learn from E_t, filter bank, "
-            "forward, A_P = c.y)",
+    "step": "`ClosedLoopLearner.step` from Python: two type tests, then the kernel's compiled "
+            "entry point (past numba's dispatcher; its wrapper checks x and borrows both arrays) "
+            "into the fused tick (learn from E_t, filter bank, forward, A_P = c.y)",
     "batch": "`learner.run(P, E)`: the same ticks with the loop inside numba, per tick",
     "twin": "`tests/naive.py`: the same tick in plain NumPy (array ops per layer)",
     "torch_nograd": "the same tick in torch float64 ops under `no_grad`: hand-written deltas, "
