@@ -249,7 +249,7 @@ class ClosedLoopLearner:
             a = _step_vec(self._packed, x, self._error_array(error))
         if not isfinite(a):
             self._raise_tick(x, error)
-        return a
+        return float(a)  # interpreted (NUMBA_DISABLE_JIT=1) the kernel gives a numpy.float64
 
     def _error_array(self, error: Any) -> np.ndarray:
         return as_error(error, self.network.n_outputs, finite=False)
