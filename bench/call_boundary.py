@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bench.nets import NETS, make, signals  # noqa: E402
 from rtcldl._checks import F64  # noqa: E402
 from rtcldl.kernels._jit import entry as _entry  # noqa: E402
-from rtcldl.learner import _entry_step, _step  # noqa: E402
+from rtcldl.learner import _entry_step, _plain_step_signature, _step  # noqa: E402
 
 
 @numba.njit
@@ -48,9 +48,7 @@ def measure(spec, ticks: int, repeats: int) -> dict[str, float]:
     rows, errs, out = list(P), [float(e) for e in E], np.empty(ticks)
     lrn = {k: make(spec) for k in ("njit", "batch", "kernel", "step")}
     entry = _entry_step()
-    plain = _entry(_step, numba.types.float64(numba.types.Array(numba.types.float64, 1, "C"),
-                                              numba.types.Array(numba.types.float64, 1, "A"),
-                                              numba.types.float64))
+    plain = _entry(_step, _plain_step_signature())
 
     def plain_checked(packed):
         nd = np.ndarray

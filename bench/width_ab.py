@@ -33,8 +33,9 @@ def main(argv=None) -> int:
     ap.add_argument("--ticks", type=int, default=10000)
     ap.add_argument("--repeats", type=int, default=21)
     args = ap.parse_args(argv)
+    nets = specs()
     runs = {}
-    for width, spec in specs().items():
+    for width, spec in nets.items():
         P, E = signals(spec, args.ticks)
         lrn = make(spec)
         lrn.run(P, E)  # compile and warm
@@ -45,7 +46,7 @@ def main(argv=None) -> int:
             t = time.process_time()
             lrn.run(P, E)
             times[width].append((time.process_time() - t) / args.ticks * 1e6)
-    for width, spec in specs().items():
+    for width, spec in nets.items():
         n_weights = sum(o * i for o, i in spec.weights)
         print(f"{spec.label:40s} {n_weights:5d} weights  batch {np.median(times[width]):.3f} us/tick")
     ratio = np.median(np.array(times[11]) / np.array(times[12]))

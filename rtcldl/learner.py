@@ -39,6 +39,15 @@ _step = _k.learner_step
 _step_vec = _k.learner_step_vec
 
 
+def _plain_step_signature():
+    """``learner_step``'s plain signature: ``(C float64 vector, float64 vector of any stride,
+    float) -> float``."""
+    from numba import types
+
+    return types.float64(types.Array(types.float64, 1, "C"), types.Array(types.float64, 1, "A"),
+                         types.float64)
+
+
 @functools.lru_cache(maxsize=None)
 def _entry_step():
     """What ``step`` calls with ``(packed buffer, x, float)``: a callable that raises
@@ -58,8 +67,7 @@ def _entry_step():
     if _unbox.UNBOX:
         return entry(_k.learner_step_borrowed,
                      types.float64(_unbox.BORROWED_C, _unbox.CHECKED_A, types.float64))
-    return exact(_step, types.float64(types.Array(types.float64, 1, "C"),
-                                      types.Array(types.float64, 1, "A"), types.float64))
+    return exact(_step, _plain_step_signature())
 
 
 def error_filter_sos(error_filter: Any) -> np.ndarray:

@@ -86,7 +86,7 @@ def test_step_sends_what_the_wrapper_refuses_to_the_converting_path():
     want = make().step(base, 0.1)
     ints = np.array([0, -1, 2, 0])
     assert make().step(ints, 0.1) == make().step(ints.astype(np.float64), 0.1)
-    for p in (base.astype(">f8"), np.repeat(base, 2)[::2], base.astype(np.float32).astype(np.float64)):
+    for p in (base.astype(">f8"), np.repeat(base, 2)[::2], base.astype(np.float32)):
         assert make().step(p, 0.1) == want
     with pytest.raises(ValueError, match="predictors"):
         make().step(base.reshape(2, 2), 0.1)

@@ -54,15 +54,13 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
-from ._jit import INTRINSICS, kernel
+from ._jit import COMPILED as _COMPILED, INTRINSICS, kernel
 
 _DBL_MAX = 1.7976931348623157e308
 WIDTH = 8
 VECTOR = "vector" in INTRINSICS
-_COMPILED = not numba.config.DISABLE_JIT
 
 
 # --- finiteness ---------------------------------------------------------------------

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import os
 
+import numba
 from numba import njit
 
 FASTMATH: frozenset[str] = frozenset({"nsz", "arcp", "contract", "afn", "reassoc"})
@@ -48,6 +49,8 @@ def _intrinsics(value: str | None) -> frozenset[str]:
 
 
 INTRINSICS: frozenset[str] = _intrinsics(os.environ.get("RTCLDL_SIMD"))
+#: False under ``NUMBA_DISABLE_JIT=1``: then no intrinsic exists and every group runs its twin.
+COMPILED: bool = not numba.config.DISABLE_JIT
 
 
 def kernel(fn=None, *, inline: bool = False, strict: bool = False):

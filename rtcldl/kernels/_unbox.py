@@ -31,12 +31,9 @@ from __future__ import annotations
 
 import sys
 
-import numba
 import numpy as np
 
-from ._jit import INTRINSICS
-
-_COMPILED = not numba.config.DISABLE_JIT
+from ._jit import COMPILED, INTRINSICS
 
 # PyArrayObject_fields and PyArray_Descr, 64-bit: byte offsets of the fields read
 _DATA, _ND, _DIMS, _STRIDES, _DESCR = 16, 24, 32, 40, 56
@@ -67,7 +64,7 @@ def _abi_ok() -> bool:
             and at(a, _DESCR, ctypes.c_void_p) == id(a.dtype) and descr_ok)
 
 
-ABI_OK: bool = _COMPILED and _abi_ok()
+ABI_OK: bool = COMPILED and _abi_ok()
 UNBOX: bool = ABI_OK and "unbox" in INTRINSICS
 
 if not UNBOX:
